@@ -64,7 +64,9 @@ class GMMRHCPlanner:
                  cover_time_factor: float = COVER_TIME_FACTOR, threshold: float | None = DONE_THRESHOLD,
                  order: str = "priority", allocation_rank: int = 0, region_gain_only: bool = False,
                  allocation_objective: str = "EA", outside_weight: float | None = None,
-                 stay_in_region: bool = False):
+                 stay_in_region: bool = False, gain_floor: float = 0.0, guide_frac: float = 0.5,
+                 done_mass: bool = False, busy: str | None = None, after: str | None = None,
+                 guide_tau: float = 0.0, entry: str | None = None, entry_reach: int = 1):
         self.horizon = int(horizon)
         self.max_components = int(max_components)
         self.samples = int(samples)
@@ -79,6 +81,14 @@ class GMMRHCPlanner:
         self.region_gain_only = bool(region_gain_only)
         self.allocation_objective = allocation_objective
         self.stay_in_region = bool(stay_in_region)
+        self.gain_floor = float(gain_floor)
+        self.guide_frac = float(guide_frac)
+        self.done_mass = bool(done_mass)
+        self.busy = busy
+        self.after = after
+        self.guide_tau = float(guide_tau)
+        self.entry = entry
+        self.entry_reach = int(entry_reach)
         # weight of increments outside the current subregion in its RHC (1: all looks, 0: region only)
         self.outside_weight = (0.0 if region_gain_only else 1.0) if outside_weight is None else float(outside_weight)
 
@@ -143,12 +153,24 @@ class GMMRHCPlanner:
             k_looks = steps * len(vehicles)
             vals = (_top_increments_single(grid, k_looks) if grid.single_cell_looks else _greedy_looks(grid, k_looks))[1]
             tau = float(self.threshold) * (float(vals[-1]) if len(vals) else 0.0)
+        floor = GAIN_EPS
+        if self.gain_floor > 0:
+            from ..looks import _top_increments_single, _greedy_looks
+            k_looks = steps * len(vehicles)
+            vals = (_top_increments_single(grid, k_looks) if grid.single_cell_looks else _greedy_looks(grid, k_looks))[1]
+            floor = max(GAIN_EPS, self.gain_floor * (float(vals[-1]) if len(vals) else 0.0))
 
         def remaining_value(k: int) -> float:
+            if self.done_mass:
+                v = fleet.value[region_idx[k]]
+                return float(v[v >= tau].sum())
             top, total = K.region_value(fleet.value, region_idx[k])     # max and numpy's sum of value[idx]
             if tau > 0 and top < tau:
                 return 0.0
             return float(total)
+
+        if self.done_mass:
+            init = [remaining_value(k) for k in range(len(pri.cells))]
 
         guide_idx: dict = {}                     # guide table id -> its target cells (flat indices)
 
@@ -159,14 +181,100 @@ class GMMRHCPlanner:
                 idx = guide_idx[id(gd)] = (gd, np.flatnonzero(gd.target))
             return K.masked_max(fleet.value, w if w is not None else _NO_WEIGHT, w is not None, idx[1])
 
+        busy_cache: dict = {}
+
+        def busy_weight(i, k):
+            """Weight 0 on the cells of the teammates' current subregions (other than k)."""
+            others = frozenset(queue[j][0] for j in range(len(queue)) if j != i and queue[j] and entered[j] is not None) - {k}
+            if not others:
+                return None if k is None else rhc_weights[k]
+            key = (k, others)
+            w = busy_cache.get(key)
+            if w is None:
+                w = np.ones(grid.n + 1)
+                for o in others:
+                    w[:-1][pri.cells[o]] = 0.0
+                w[-1] = 0.0
+                busy_cache[key] = w
+            return w
+
+        tau_look = 0.0
+        if self.guide_tau > 0 or self.entry is not None:
+            from ..looks import _top_increments_single, _greedy_looks
+            k_looks = steps * len(vehicles)
+            vals = (_top_increments_single(grid, k_looks) if grid.single_cell_looks else _greedy_looks(grid, k_looks))[1]
+            tau_look = float(vals[-1]) if len(vals) else 0.0
+        free_flat = grid.free.ravel()
+
+        def tau_guide(fl, i, cand, key, w):
+            """Guide towards the nearest cells still worth an ideal look (value >= tau_T), rebuilt when stale."""
+            gd = guides.get(key)
+            if gd is not None:
+                idx = guide_idx[id(gd)][1]
+                if idx.size == 0 or (fl.value[idx] * (1.0 if w is None else w[idx])).min() < tau_look:
+                    gd = None
+            if gd is None:
+                v = fl.value[:-1] if w is None else fl.value[:-1] * w[:-1]
+                tgt = (v >= tau_look) & free_flat
+                if not tgt.any():
+                    return None
+                gd = guides[key] = ReachTable(grid, tgt)
+                guide_idx[id(gd)] = (gd, np.flatnonzero(gd.target))
+            return guide_choice(fl, i, cand, gd)
+
+        def entry_guide(fl, k):
+            """Transfer table to the cells of subregion k still worth an ideal look (rebuilt when stale)."""
+            key = ("enter", k)
+            gd = guides.get(key)
+            if gd is not None:
+                idx = guide_idx[id(gd)][1]
+                if fl.value[idx].min() < tau_look:
+                    gd = None
+            if gd is None:
+                tgt = pri.cells[k] & (fl.value[:-1] >= tau_look)
+                if not tgt.any():
+                    return None
+                gd = guides[key] = ReachTable(grid, tgt)
+                guide_idx[id(gd)] = (gd, np.flatnonzero(gd.target))
+            return gd
+
         def whole_map(i, cand):
-            h, s = rhc_choice(fleet, i, cand, self.horizon)
-            if s > GAIN_EPS:
+            h, s = rhc_choice(fleet, i, cand, self.horizon, weight=busy_weight(i, None) if self.busy == "mask-all" else None)
+            if self.guide_tau > 0:
+                if s >= self.guide_tau * min(self.horizon, fleet.remaining) * tau_look:
+                    return h
+                hg = tau_guide(fleet, i, cand, "map", None)
+                return h if hg is None else hg
+            if s > floor:
                 return h
             gd = guides.get("map")
-            if gd is None or guide_max(gd, None) <= GAIN_EPS:
-                gd = guides["map"] = value_guide(fleet)
+            if gd is None or guide_max(gd, None) <= floor:
+                gd = guides["map"] = value_guide(fleet, frac=self.guide_frac)
             return guide_choice(fleet, i, cand, gd) if gd is not None else h
+
+        def adopt(fl, i):
+            """An undone subregion for a UAV whose own are done: best remaining value per step."""
+            best, bk = 0.0, None
+            c = int(fl.cell[i])
+            h = int(fl.head[i])
+            for k in range(len(pri.cells)):
+                rem = remaining_value(k)
+                if rem <= frac * init[k] + GAIN_EPS:
+                    continue
+                d = self.region_tables_[k].dist_[h, c] if h >= 0 else self.region_tables_[k].dist_[:, c].min()
+                v = fl.value[region_idx[k]]
+                if self.after == "rate":
+                    ncov = float(np.count_nonzero(v >= tau)) if tau > 0 else float(len(v))
+                    score = rem / (float(d) + max(1.0, ncov))
+                elif self.after == "near":
+                    score = 1.0 / (1.0 + float(d))
+                else:
+                    score = rem
+                if d > fl.remaining:
+                    continue
+                if score > best:
+                    best, bk = score, k
+            return bk
 
         def policy(fl: Fleet, i: int, cand: np.ndarray) -> int:
             while queue[i]:
@@ -177,9 +285,22 @@ class GMMRHCPlanner:
                     entered[i] = None
                     continue
                 break
+            if not queue[i] and self.after is not None:
+                k = adopt(fl, i)
+                if k is not None:
+                    queue[i].append(k)
+                    return policy(fl, i, cand)
             if not queue[i]:
                 return whole_map(i, cand)
             k = queue[i][0]
+            if entered[i] is None and self.entry == "tau":
+                gd = entry_guide(fl, k)
+                c = int(fl.cell[i])
+                d = 0 if gd is None else int(gd.dist_[:, c].min() if fl.head[i] < 0 else gd.dist_[fl.head[i], c])
+                if d <= self.entry_reach:
+                    entered[i] = fl.t
+                else:
+                    return guide_choice(fl, i, cand, gd)
             if entered[i] is None:
                 if pri.cells[k][fl.cell[i]]:
                     entered[i] = fl.t
@@ -188,12 +309,23 @@ class GMMRHCPlanner:
             elif self.stay_in_region and not pri.cells[k][fl.cell[i]] and \
                     int(self.region_tables_[k].dist_[:, fl.cell[i]].min()) > self.horizon:
                 return guide_choice(fl, i, cand, self.region_tables_[k])   # drifted off: fly back
-            h, s = rhc_choice(fl, i, cand, self.horizon, weight=rhc_weights[k])
-            if s > GAIN_EPS:
+            if self.busy == "steer":
+                for j in range(len(queue)):
+                    if j != i and queue[j] and entered[j] is not None and queue[j][0] != k and pri.cells[queue[j][0]][fl.cell[i]]:
+                        return guide_choice(fl, i, cand, self.region_tables_[k])
+            w_rhc = busy_weight(i, k) if self.busy in ("mask", "mask-all") else rhc_weights[k]
+            h, s = rhc_choice(fl, i, cand, self.horizon, weight=w_rhc)
+            if self.guide_tau > 0:
+                if s >= self.guide_tau * min(self.horizon, fl.remaining) * tau_look:
+                    return h
+                hg = tau_guide(fl, i, cand, k, weights[k])
+                if hg is not None:
+                    return hg
+            if s > floor:
                 return h
             gd = guides.get(k)
-            if gd is None or guide_max(gd, weights[k]) <= GAIN_EPS:
-                gd = guides[k] = value_guide(fl, weights[k])
+            if gd is None or guide_max(gd, weights[k]) <= floor:
+                gd = guides[k] = value_guide(fl, weights[k], frac=self.guide_frac)
             if gd is None:
                 queue[i].pop(0)
                 entered[i] = None
