@@ -85,6 +85,51 @@ MAX_DATAGRAM = 65535
 #: A responder's result (:meth:`Link.set_responder`): answered, and its owner needs no dispatch.
 CONSUMED = 2
 
+SPIN_S = 0.0005
+"""After answering a request on the UDP fast path, poll the socket this long for the next request
+before blocking: a blocked receive costs a thread wake-up (tens of microseconds on a virtual machine)
+per item, on a link whose vehicle answers in about a hundred."""
+SPIN_CREDIT = 8
+"""Polling credit of a transfer: a poll that finds the next datagram adds one (up to this), one that
+ends without costs SPIN_MISS_COST; at zero polling stops until the next transfer (a vehicle that is
+always slower than SPIN_S costs four polls; one that is slow now and then, e.g. while it runs its
+physics step, keeps its credit)."""
+SPIN_MISS_COST = 2
+
+
+class _Spin:
+    """When polling pays: exactly one transfer answering requests in this process (a poller holds the
+    GIL half the time, and a thread waiting for it can wait a whole switch interval, 5 ms), and no
+    MAVLink peer answering from a thread of this process (an in-process simulator or relay needs the
+    GIL to answer at all)."""
+
+    lock = threading.Lock()
+    responders = 0
+    peers = 0
+
+    @classmethod
+    def ok(cls) -> bool:
+        return cls.responders == 1 and cls.peers == 0
+
+    @staticmethod
+    def cpu_free() -> bool:
+        """Whether a CPU is idle now besides the one this thread runs on (Linux: the running count of
+        /proc/loadavg, which includes this thread). On a busy machine a poller takes the CPU the
+        vehicle or another job needs, and costs more than the wake-up it saves."""
+        try:
+            with open("/proc/loadavg", "rb") as f:
+                running = int(f.read().split()[3].split(b"/")[0])
+        except (OSError, ValueError, IndexError):
+            return False
+        return running < (os.cpu_count() or 1)
+
+
+def in_process_peer(delta: int) -> None:
+    """Count a MAVLink peer that answers from a thread of this process (+1 when it starts, -1 when it
+    stops: the simulated autopilot, the relay); while any runs, receive threads never poll (:data:`SPIN_S`)."""
+    with _Spin.lock:
+        _Spin.peers += delta
+
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
 
@@ -484,7 +529,8 @@ class Link:
 
     Attributes after open: ``endpoint``, ``local_address``, ``vehicles`` (dict
     sysid -> :class:`VehicleInfo`), counters ``packets_sent_``,
-    ``packets_received_``, ``bad_packets_`` (CRC/signature failures).
+    ``packets_received_``, ``bad_packets_`` (CRC/signature failures),
+    ``polls_`` (receive polls after answered requests, :data:`SPIN_S`).
     """
 
     def __init__(self, url: str, source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
@@ -525,6 +571,8 @@ class Link:
         self.packets_received_ = 0
         self.bad_packets_ = 0
         self.closed_reason_: str | None = None
+        self._spin_credit = 0
+        self.polls_ = 0  # receive polls started (SPIN_S)
 
     # -- lifecycle
     def open(self) -> "Link":
@@ -692,11 +740,13 @@ class Link:
         called for it; every other subscriber still is). ``fn`` None removes the hook. Requests parsed
         by pymavlink (TCP, or signed packets the fast path passes on) reach subscribers only."""
         key = (int(system_id), int(mission_type))
-        with self._sub_lock:
+        with self._sub_lock, _Spin.lock:
             if fn is None:
-                self._responders.pop(key, None)
+                _Spin.responders -= self._responders.pop(key, None) is not None
             else:
+                _Spin.responders += key not in self._responders
                 self._responders[key] = (fn, owner)
+                self._spin_credit = SPIN_CREDIT if self._fast_path and _Spin.cpu_free() else 0
 
     def unsubscribe(self, handle: int) -> None:
         """Remove a subscription (idempotent)."""
@@ -783,10 +833,27 @@ class Link:
         stop = self._stop
         # UDP: the socket's own recvfrom, no Python frame in between (the hot path returns here right
         # after its send, and on a 2-core machine the vehicle often waits for exactly that)
-        recv = functools.partial(tr.sock.recvfrom, MAX_DATAGRAM) if isinstance(tr, _Udp) else tr.recv
+        udp = isinstance(tr, _Udp)
+        recv = functools.partial(tr.sock.recvfrom, MAX_DATAGRAM) if udp else tr.recv
+        poll = functools.partial(tr.sock.recvfrom, MAX_DATAGRAM, socket.MSG_DONTWAIT) if udp else None
+        clock = time.perf_counter
+        spin_until = 0.0
         while not stop._flag:  # (Event.is_set without its Python frame)
             try:
-                data, addr = recv()
+                if spin_until:
+                    try:
+                        data, addr = poll()
+                    except BlockingIOError:
+                        if clock() < spin_until:
+                            continue
+                        spin_until = 0.0
+                        self._spin_credit -= SPIN_MISS_COST
+                        continue
+                    spin_until = 0.0
+                    if self._spin_credit < SPIN_CREDIT:
+                        self._spin_credit += 1
+                else:
+                    data, addr = recv()
             except (socket.timeout, TimeoutError, BlockingIOError):
                 continue
             except OSError as exc:
@@ -819,6 +886,9 @@ class Link:
                             log.exception("responder %r failed", fn)
                         if answered == CONSUMED:
                             if alone:  # nobody else to tell: back to the socket at once
+                                if udp and self._spin_credit > 0 and _Spin.ok():
+                                    spin_until = clock() + SPIN_S
+                                    self.polls_ += 1
                                 continue
                             skip = owner
                         if alone:

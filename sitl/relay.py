@@ -28,6 +28,8 @@ import threading
 import time
 from dataclasses import dataclass
 
+from .link import in_process_peer
+
 POLL_S = 0.1  # select() wake-up to notice stop()
 MAX_DATAGRAM = 65535
 UDP_BUFFER_BYTES = 1 << 20
@@ -115,6 +117,7 @@ class UdpRelay:
         self._b = self._socket((self.listen[0] if self.listen[0] != "0.0.0.0" else "127.0.0.1", 0))
         self.listen_address = self._a.getsockname()
         self._thread = threading.Thread(target=self._loop, name=f"relay {self.listen_address}", daemon=True)
+        in_process_peer(+1)
         self._thread.start()
         return self
 
@@ -123,6 +126,8 @@ class UdpRelay:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+            self._thread = None
+            in_process_peer(-1)
         for s in (getattr(self, "_a", None), getattr(self, "_b", None)):
             if s is not None:
                 s.close()
@@ -137,8 +142,8 @@ class UdpRelay:
         """Block until ``duration_s`` passes (None: until KeyboardInterrupt), then stop."""
         try:
             if duration_s is None:
-                while self._thread.is_alive():
-                    self._thread.join(0.5)
+                while (t := self._thread) is not None and t.is_alive():
+                    t.join(0.5)
             else:
                 self._stop.wait(duration_s)
         finally:

@@ -14,6 +14,7 @@ import threading
 import time
 import traceback
 
+from ..link import in_process_peer
 from .config import VehicleConfig
 from .faults import Faults
 from .vehicle import SimVehicle
@@ -141,6 +142,7 @@ class SimFleet:
             self._sel.register(v.sock, selectors.EVENT_READ, v)
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="sim-fleet", daemon=True)
+        in_process_peer(+1)
         self._thread.start()
         return self
 
@@ -150,6 +152,7 @@ class SimFleet:
         if self._thread is not None:
             self._thread.join(timeout=10.0)
             self._thread = None
+            in_process_peer(-1)
         if self._sel is not None:
             self._sel.close()
             self._sel = None
