@@ -66,7 +66,9 @@ class GMMRHCPlanner:
                  allocation_objective: str = "EA", outside_weight: float | None = None,
                  stay_in_region: bool = False, gain_floor: float = 0.0, guide_frac: float = 0.5,
                  done_mass: bool = False, busy: str | None = None, after: str | None = None,
-                 guide_tau: float = 0.0, entry: str | None = None, entry_reach: int = 1):
+                 guide_tau: float = 0.0, entry: str | None = None, entry_reach: int = 1,
+                 cover: str | None = None, leave_after: int = 0, mvt: float = 0.0, mvt_window: int = 4,
+                 mvt_any: bool = False, after_free: bool = False, share_model: bool = False):
         self.horizon = int(horizon)
         self.max_components = int(max_components)
         self.samples = int(samples)
@@ -83,12 +85,19 @@ class GMMRHCPlanner:
         self.stay_in_region = bool(stay_in_region)
         self.gain_floor = float(gain_floor)
         self.guide_frac = float(guide_frac)
-        self.done_mass = bool(done_mass)
+        self.done_mass = done_mass
         self.busy = busy
         self.after = after
         self.guide_tau = float(guide_tau)
         self.entry = entry
         self.entry_reach = int(entry_reach)
+        self.cover = cover
+        self.leave_after = int(leave_after)
+        self.mvt = float(mvt)
+        self.mvt_window = int(mvt_window)
+        self.mvt_any = bool(mvt_any)
+        self.after_free = bool(after_free)
+        self.share_model = bool(share_model)
         # weight of increments outside the current subregion in its RHC (1: all looks, 0: region only)
         self.outside_weight = (0.0 if region_gain_only else 1.0) if outside_weight is None else float(outside_weight)
 
@@ -144,6 +153,8 @@ class GMMRHCPlanner:
         queue = [list(r) for r in alloc.routes]
         if self.order == "nearest":
             queue = [self._nearest_chain(grid, v, r) for v, r in zip(vehicles, queue)]
+        low = [0] * len(vehicles)
+        hist = [[] for _ in vehicles]
         entered = [None] * len(vehicles)         # step at which the current subregion was entered
         guides: dict = {}
 
@@ -161,6 +172,10 @@ class GMMRHCPlanner:
             floor = max(GAIN_EPS, self.gain_floor * (float(vals[-1]) if len(vals) else 0.0))
 
         def remaining_value(k: int) -> float:
+            if self.done_mass == "excess":
+                v = fleet.value[region_idx[k]] - tau
+                e = float(v[v > 0].sum())
+                return e if e >= tau else 0.0
             if self.done_mass:
                 v = fleet.value[region_idx[k]]
                 return float(v[v >= tau].sum())
@@ -173,6 +188,10 @@ class GMMRHCPlanner:
             init = [remaining_value(k) for k in range(len(pri.cells))]
 
         guide_idx: dict = {}                     # guide table id -> its target cells (flat indices)
+        cover_L = list(pri.L)
+        if self.cover == "tau" and tau > 0:
+            F = max(1.0, float((grid.footprints[grid.free.ravel()] < grid.n).sum(1).mean()))
+            cover_L = [max(1.0, float(np.count_nonzero(value0[region_idx[k]] >= tau)) / F) for k in range(len(region_idx))]
 
         def guide_max(gd, w) -> float:
             """max of the (weighted) remaining value on the guide's targets (kernels.masked_max)."""
@@ -199,7 +218,7 @@ class GMMRHCPlanner:
             return w
 
         tau_look = 0.0
-        if self.guide_tau > 0 or self.entry is not None:
+        if self.guide_tau > 0 or self.entry is not None or self.mvt > 0:
             from ..looks import _top_increments_single, _greedy_looks
             k_looks = steps * len(vehicles)
             vals = (_top_increments_single(grid, k_looks) if grid.single_cell_looks else _greedy_looks(grid, k_looks))[1]
@@ -252,18 +271,56 @@ class GMMRHCPlanner:
                 gd = guides["map"] = value_guide(fleet, frac=self.guide_frac)
             return guide_choice(fleet, i, cand, gd) if gd is not None else h
 
-        def adopt(fl, i):
+        def patch_rate(fl, i, q):
+            """Value per step of flying to subregion q and covering its cells worth a look (Charnov's
+            marginal-value comparison: the average rate there, travel included)."""
+            v = fl.value[region_idx[q]]
+            worth = v[v >= tau_look]
+            n_w = worth.size
+            if n_w == 0:
+                return 0.0
+            c = int(fl.cell[i])
+            h0 = int(fl.head[i])
+            tab = self.region_tables_[q]
+            d = float(tab.dist_[h0, c] if h0 >= 0 else tab.dist_[:, c].min())
+            r = fl.remaining - d
+            if r <= 0:
+                return 0.0
+            V = float(worth.sum())
+            if self.share_model:
+                mates = sum(1 for j in range(len(queue)) if j != i and queue[j] and queue[j][0] == q)
+                if mates:
+                    n_left = n_w - d * mates                   # cells the teammates take before I arrive
+                    if n_left <= 0:
+                        return 0.0
+                    V *= n_left / n_w
+                    n_w = n_left / (mates + 1.0)               # my share of the cells left
+                    V /= mates + 1.0
+            m = min(n_w, r)
+            got = V * (m / n_w)
+            return got / (d + m)
+
+        def adopt(fl, i, exclude=None, free_only=False):
             """An undone subregion for a UAV whose own are done: best remaining value per step."""
             best, bk = 0.0, None
             c = int(fl.cell[i])
             h = int(fl.head[i])
             for k in range(len(pri.cells)):
+                if k == exclude:
+                    continue
+                if free_only and any(queue[j] and queue[j][0] == k for j in range(len(queue)) if j != i):
+                    continue
                 rem = remaining_value(k)
                 if rem <= frac * init[k] + GAIN_EPS:
                     continue
                 d = self.region_tables_[k].dist_[h, c] if h >= 0 else self.region_tables_[k].dist_[:, c].min()
                 v = fl.value[region_idx[k]]
-                if self.after == "rate":
+                if self.after == "share":
+                    others = sum(1 for j in range(len(queue)) if j != i and queue[j] and queue[j][0] == k)
+                    score = patch_rate(fl, i, k) / (1.0 + others)
+                elif self.after == "patch":
+                    score = patch_rate(fl, i, k)
+                elif self.after == "rate":
                     ncov = float(np.count_nonzero(v >= tau)) if tau > 0 else float(len(v))
                     score = rem / (float(d) + max(1.0, ncov))
                 elif self.after == "near":
@@ -280,13 +337,14 @@ class GMMRHCPlanner:
             while queue[i]:
                 k = queue[i][0]
                 spent = 0 if entered[i] is None else fl.t - entered[i]
-                if remaining_value(k) <= frac * init[k] + GAIN_EPS or spent > self.cover_time_factor * pri.L[k] + self.horizon:
+                if remaining_value(k) <= frac * init[k] + GAIN_EPS or spent > self.cover_time_factor * cover_L[k] + self.horizon:
                     queue[i].pop(0)
                     entered[i] = None
+                    hist[i] = []
                     continue
                 break
             if not queue[i] and self.after is not None:
-                k = adopt(fl, i)
+                k = adopt(fl, i, free_only=self.after_free) if self.after_free else adopt(fl, i)
                 if k is not None:
                     queue[i].append(k)
                     return policy(fl, i, cand)
@@ -315,9 +373,34 @@ class GMMRHCPlanner:
                         return guide_choice(fl, i, cand, self.region_tables_[k])
             w_rhc = busy_weight(i, k) if self.busy in ("mask", "mask-all") else rhc_weights[k]
             h, s = rhc_choice(fl, i, cand, self.horizon, weight=w_rhc)
+            if self.mvt > 0:
+                hist[i].append(s / max(1, min(self.horizon, fl.remaining)))
+                if len(hist[i]) >= self.mvt_window:
+                    here = float(np.mean(hist[i][-self.mvt_window:]))
+                    nxt = [q for q in queue[i][1:] if remaining_value(q) > frac * init[q] + GAIN_EPS][:1]
+                    if not nxt and self.mvt_any:
+                        queue[i].pop(0)
+                        a = adopt(fl, i, exclude=k, free_only=True)
+                        queue[i].insert(0, k)
+                        nxt = [] if a is None else [a]
+                    best_next = max((patch_rate(fl, i, q) for q in nxt), default=0.0)
+                    if here < self.mvt * best_next:
+                        queue[i].pop(0)
+                        entered[i] = None
+                        hist[i] = []
+                        if nxt[0] not in queue[i]:
+                            queue[i].insert(0, nxt[0])
+                        return policy(fl, i, cand)
             if self.guide_tau > 0:
                 if s >= self.guide_tau * min(self.horizon, fl.remaining) * tau_look:
+                    low[i] = 0
                     return h
+                low[i] += 1
+                if self.leave_after and low[i] >= self.leave_after:
+                    low[i] = 0
+                    queue[i].pop(0)
+                    entered[i] = None
+                    return policy(fl, i, cand)
                 hg = tau_guide(fl, i, cand, k, weights[k])
                 if hg is not None:
                     return hg
