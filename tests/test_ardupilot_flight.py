@@ -46,7 +46,7 @@ def backends():
 
 
 @pytest.mark.timeout(240)
-@pytest.mark.parametrize("backend", backends())
+@pytest.mark.parametrize("backend", list(backends()))
 def test_launch_upload_verify_fly(backend, tmp_path):
     from sitl.commands import CommandClient
     from sitl.link import Link
