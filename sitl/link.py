@@ -896,6 +896,9 @@ class Link:
                     m = _request_msg(req, data)
                     m.answered = answered
                     self._handle(m, addr, now_wall, skip)
+                    if answered and self._spin_credit > 0 and _Spin.ok():
+                        spin_until = clock() + SPIN_S
+                        self.polls_ += 1
                     continue
                 # anything else (and a request whose signature fails: pymavlink's parser rejects it) below
             try:

@@ -100,6 +100,10 @@ UNASKED_MAX_BURST = 8  # at most this many items sent unasked in one go
 STALL_PROBE_S = 0.5  # no progress for this long: ask (MISSION_REQUEST_LIST) whether the vehicle is still receiving
 GO_AHEAD_STALL_RATE = 0.1  # when more exchanges than this stall, answer request k with k, k+1, ...
 GO_AHEAD_ITEMS = 3  # ... (this many items ahead): a lost request then costs nothing
+PIPELINE_ITEMS = 6  # ArduPilot: items kept in flight ahead of its requests from the start (notes: it takes,
+# in one loop pass, every item that has arrived in order, and answers any other with the non-terminal
+# INVALID_SEQUENCE; answering request by request instead costs one 5.7 ms loop pass per item)
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 COUNT_ERRORS_TOLERATED = 2  # ERROR acks before the first request taken as late answers to an earlier attempt
 NO_PROGRESS_TIMEOUT_S = PROTOCOL_TIMEOUT_S * (PROTOCOL_RETRIES + 1)  # 9 s > ArduPilot's 8 s cancel
 DOWNLOAD_WINDOW = 16  # MISSION_REQUEST_INTs outstanding during a download
@@ -242,9 +246,10 @@ class UploadEngine:
     ``deadline`` is the time :meth:`on_timer` wants to run next.
     """
 
-    def __init__(self, n_items: int, turnaround: Turnaround | None = None):
+    def __init__(self, n_items: int, turnaround: Turnaround | None = None, pipeline: int = 0):
         self.n = int(n_items)
         self.rtt = turnaround or Turnaround()
+        self.pipeline = int(pipeline)  # items sent ahead of each new request (PIPELINE_ITEMS), 0: none
         self.phase = COUNT
         self.outcome: UploadOutcome | None = None
         self.highest = -1  # highest seq requested so far
@@ -292,9 +297,11 @@ class UploadEngine:
 
     def _culprit(self) -> tuple[int | None, str]:
         """The item the vehicle was on when it ended the upload: the last one it asked for
-        (on a lossy link it may have taken items sent unasked after that one)."""
+        (on a lossy link it may have taken items sent unasked after that one; pipelined items on a
+        clean link are not in doubt: the vehicle asks for each before it takes it, and the request
+        comes before its ACK)."""
         h = max(self.highest, 0)
-        if self.top > h:
+        if self.top > h and (self.unasked_sends or self.rtt.stall_rate >= LOSSY_STALL_RATE or not self.pipeline):
             return h, f"item {h} (or one up to {self.top}, sent unasked)"
         return h, f"item {h}"
 
@@ -319,7 +326,8 @@ class UploadEngine:
                 self.rtt.add(now - self.count_sent_at)
             self.phase = ITEMS
             self._last_req_at = now
-        ahead = False
+        ahead = 0
+        in_flight = self.pipeline and seq > self.highest and self.sends[seq] > 0
         if seq > self.highest:
             if seq == self.highest + 1 and self.highest >= 0 and not self._stalled:
                 # request k -> (answer) -> request k+1 with no resend between: one clean turnaround,
@@ -336,13 +344,13 @@ class UploadEngine:
             self._stalled = False
             self._last_req_at = now
             self.highest = seq
-            ahead = self.rtt.stall_rate > GO_AHEAD_STALL_RATE
+            ahead = self.pipeline or (GO_AHEAD_ITEMS if self.rtt.stall_rate > GO_AHEAD_STALL_RATE else 0)
         self.last_progress = now
-        actions = [self._item(seq, now)]
+        actions = [] if in_flight else [self._item(seq, now)]  # (in flight: sent ahead, not again)
         if answered:
             actions = []
-        if ahead:  # lossy link: the next item goes along unasked, so a lost request does not stall
-            for s in range(seq + 1, min(seq + 1 + GO_AHEAD_ITEMS, self.n)):
+        if ahead:  # pipelining, or a lossy link: the next items go along unasked (a lost request costs nothing)
+            for s in range(seq + 1, min(seq + 1 + ahead, self.n)):
                 if self.sends[s] == 0:
                     actions.append(self._item(s, now))
                     self.go_ahead_sends += 1
@@ -395,7 +403,8 @@ class UploadEngine:
         after an unasked run, booking an answered request returns no action (no go-ahead items), so
         the driver may keep it off the receive path (issue 6: the client's work while the vehicle
         works costs the vehicle CPU on a busy machine)."""
-        return self.phase == ITEMS and not self._stalled and self.rtt.stall_rate < LOSSY_STALL_RATE
+        return (self.phase == ITEMS and not self._stalled and self.rtt.stall_rate < LOSSY_STALL_RATE
+                and not self.pipeline)
 
     def on_ack(self, result: int, now: float) -> list:
         """A MISSION_ACK with MAV_MISSION_RESULT ``result``."""
@@ -787,14 +796,18 @@ class MissionClient:
 
     Parameters: ``vehicle`` (:class:`sitl.link.VehicleLink`), ``retries``
     (whole-upload attempts after the first), ``vehicle_type`` ('copter' or
-    'plane', for verification tolerances). Attributes after a transfer:
+    'plane', for verification tolerances), ``pipeline`` (to an ArduPilot vehicle, by its HEARTBEAT,
+    keep :data:`PIPELINE_ITEMS` items in flight ahead of its requests; other autopilots, or False,
+    get the plain request-answer exchange). Attributes after a transfer:
     ``turnaround`` (the running :class:`Turnaround`, shared by all transfers of
     this client), ``statustext_`` (STATUSTEXTs heard during the last transfer).
     """
 
-    def __init__(self, vehicle, retries: int = DEFAULT_UPLOAD_RETRIES, vehicle_type: str = "copter"):
+    def __init__(self, vehicle, retries: int = DEFAULT_UPLOAD_RETRIES, vehicle_type: str = "copter",
+                 pipeline: bool = True):
         self.vehicle = vehicle
         self.retries = int(retries)
+        self.pipeline = bool(pipeline)
         self.vehicle_type = vehicle_type
         self.turnaround = Turnaround()
         self.statustext_: list[str] = []
@@ -831,7 +844,9 @@ class MissionClient:
 
     # -- one attempt
     def _upload_once(self, items, mission_type) -> UploadEngine:
-        eng = UploadEngine(len(items), self.turnaround)
+        info = self.vehicle.info
+        ardupilot = info is not None and getattr(info.heartbeat, "autopilot", None) == MAV_AUTOPILOT_ARDUPILOTMEGA
+        eng = UploadEngine(len(items), self.turnaround, PIPELINE_ITEMS if ardupilot and self.pipeline else 0)
 
         def on_msg(msg, now):
             t = msg.get_type()
@@ -853,6 +868,8 @@ class MissionClient:
             (the engine's :meth:`UploadEngine.on_request` is told it was answered); on a clean link
             the booking itself waits (:meth:`UploadEngine.can_defer`)."""
             if 0 <= seq < eng.n and eng.phase != DONE:
+                if eng.pipeline and seq > eng.highest and eng.sends[seq] > 0:
+                    return True  # sent ahead and in flight: the vehicle takes it (the engine books it)
                 # (queued before the send: the vehicle is still busy with its own request then, while
                 # any work after the send competes with its handling of the item)
                 later = DEFER_BOOKING and eng.can_defer()

@@ -305,3 +305,25 @@ def test_compare_reports_real_differences():
     assert any("item 1: x,y" in s for s in d) and any("item 1: z" in s for s in d)
     assert any("item 2: command" in s for s in d)
     assert compare_items(a, b[:2]) == ["vehicle holds 2 items, 3 were sent"]
+
+
+def test_pipelined_upload_keeps_items_in_flight_and_sends_each_once():
+    """ArduPilot pipelining (PIPELINE_ITEMS): each new request pulls the item that many ahead; an item
+    already in flight is not sent again when its own request comes; an item error names that item."""
+    eng = UploadEngine(10, fixed_rtt(), pipeline=3)
+    eng.start(0.0)
+    assert eng.on_request(0, 0.001) == [("item", 0), ("item", 1), ("item", 2), ("item", 3)]
+    assert eng.on_request(1, 0.002, answered=True) == [("item", 4)]  # 1 was in flight: booked, not resent
+    assert eng.on_request(2, 0.003) == [("item", 5)]
+    assert eng.on_request(2, 0.004) == [("item", 2)]  # a repeated request: the vehicle lost it, resend
+    assert eng.sends[:6] == [1, 1, 2, 1, 1, 1] and eng.go_ahead_sends == 5
+    assert not eng.can_defer()  # bookings send items: never deferred
+    assert eng.on_ack(T.MAV_MISSION_ERROR, 0.005) == []
+    assert eng.outcome.seq == 2 and eng.outcome.message.startswith("item 2:")
+
+
+def test_no_pipelining_unless_asked():
+    eng = UploadEngine(10, fixed_rtt())
+    eng.start(0.0)
+    assert eng.on_request(0, 0.001) == [("item", 0)]
+    assert eng.go_ahead_sends == 0
