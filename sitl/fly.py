@@ -72,6 +72,7 @@ class FlyOptions:
     set_nav_params: bool = True
     nav_params: dict = field(default_factory=dict, hash=False)
     retries: int = 2
+    pipeline: bool = False  # items ahead of the requests to ArduPilot vehicles (sitl.transfer.PIPELINE_ITEMS)
     report: str | Path | None = None
     plots: bool = True
     tlog: str | Path | None = None
@@ -158,7 +159,7 @@ def fly_missions(plan: Plan, scenario: Scenario, missions: Mapping[int, VehicleM
         if options.upload and vehicles:
             from .upload import FleetUploader
 
-            up = FleetUploader(vehicles, verify=options.verify, retries=options.retries,
+            up = FleetUploader(vehicles, verify=options.verify, retries=options.retries, pipeline=options.pipeline,
                                on_event=lambda vid, text: say(f"vehicle {vid}: {text}"))
             for res in up.upload([missions[vid] for vid in vehicles]):
                 uploads[res.vehicle_id] = {

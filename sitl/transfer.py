@@ -796,15 +796,15 @@ class MissionClient:
 
     Parameters: ``vehicle`` (:class:`sitl.link.VehicleLink`), ``retries``
     (whole-upload attempts after the first), ``vehicle_type`` ('copter' or
-    'plane', for verification tolerances), ``pipeline`` (to an ArduPilot vehicle, by its HEARTBEAT,
-    keep :data:`PIPELINE_ITEMS` items in flight ahead of its requests; other autopilots, or False,
-    get the plain request-answer exchange). Attributes after a transfer:
+    'plane', for verification tolerances), ``pipeline`` (opt-in: to an ArduPilot vehicle, by its
+    HEARTBEAT, keep :data:`PIPELINE_ITEMS` items in flight ahead of its requests; off, and to other
+    autopilots, a clean link sees the plain spec exchange, as issue 11 asks). Attributes after a transfer:
     ``turnaround`` (the running :class:`Turnaround`, shared by all transfers of
     this client), ``statustext_`` (STATUSTEXTs heard during the last transfer).
     """
 
     def __init__(self, vehicle, retries: int = DEFAULT_UPLOAD_RETRIES, vehicle_type: str = "copter",
-                 pipeline: bool = True):
+                 pipeline: bool = False):
         self.vehicle = vehicle
         self.retries = int(retries)
         self.pipeline = bool(pipeline)

@@ -58,14 +58,16 @@ class FleetUploader:
     Parameters: ``connections`` (vehicle id -> URL or an open VehicleLink),
     ``verify``, ``retries`` (whole-upload retries per mission type),
     ``signing_key`` (32 bytes, signs every packet), ``vehicle_wait_s`` (for the
-    first HEARTBEAT), ``on_event(vehicle_id, text)`` for progress lines.
+    first HEARTBEAT), ``on_event(vehicle_id, text)`` for progress lines, ``pipeline``
+    (:class:`sitl.transfer.MissionClient`: items ahead of the requests to ArduPilot vehicles).
     """
 
     def __init__(self, connections: Mapping[int, str | VehicleLink], verify: bool = True,
                  retries: int = DEFAULT_UPLOAD_RETRIES, signing_key: bytes | None = None,
                  vehicle_wait_s: float = VEHICLE_WAIT_S, on_event: Callable[[int, str], None] | None = None,
-                 vehicle_type: str | None = None):
+                 vehicle_type: str | None = None, pipeline: bool = False):
         self.connections = dict(connections)
+        self.pipeline = pipeline
         self.verify = verify
         self.retries = retries
         self.signing_key = signing_key
@@ -96,7 +98,8 @@ class FleetUploader:
             if vid not in self.connections:
                 raise LinkError(f"no --connect given for vehicle {vid}")
             v = self._vehicle(vid)
-            client = MissionClient(v, retries=self.retries, vehicle_type=self.vehicle_type or vm.vehicle_type)
+            client = MissionClient(v, retries=self.retries, vehicle_type=self.vehicle_type or vm.vehicle_type,
+                                   pipeline=self.pipeline)
             self.on_event(vid, f"uploading {len(vm.mission)} mission items to system {v.system_id}")
             reports = client.upload_vehicle_mission(vm, verify=self.verify)
             res = VehicleUploadResult(vid, True, tuple(reports), None, time.monotonic() - t0)

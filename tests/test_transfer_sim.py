@@ -224,3 +224,23 @@ def test_failed_upload_says_what_the_vehicle_now_holds_after_retries(fleet):
         assert str(err).endswith("vehicle now holds 40 items (a partial mission: the first 40 of the 80 items sent)")
         assert len(held(veh)) == 40
         assert time.monotonic() - t0 < 5
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("loss", [0.0, 0.2])
+def test_pipelined_upload_to_an_ardupilot_vehicle_is_intact(loss):
+    """``pipeline=True`` (upload --pipeline): items ahead of the requests, each taken in order; clean, no
+    INVALID_SEQUENCE at all; under loss the engine's recovery still gets every item there."""
+    imp = Impairment(loss=loss)
+    with SimFleet(1, base_port=0, seed=5, config=VehicleConfig(atomic_upload=False)) as f:
+        veh = f.vehicles[0]
+        with UdpRelay(("127.0.0.1", 0), ("127.0.0.1", veh.port), up=imp, down=imp, seed=3) as relay:
+            with Link(f"udpout:127.0.0.1:{relay.listen_address[1]}") as link:
+                client = MissionClient(link.wait_vehicle(timeout=10), pipeline=True)
+                for r in range(3):
+                    items = mission(200, seed=r)
+                    rep = client.upload(items, verify=True)
+                    assert compare_items(items, held(veh)) == []
+                    if loss == 0:  # (the first attempt may meet the NO_SPACE of a vehicle just booted)
+                        assert rep.invalid_sequence_acks == 0 and rep.unasked_sends == 0
+                        assert rep.attempts == 1 or r == 0

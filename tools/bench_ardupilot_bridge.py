@@ -88,8 +88,8 @@ def bench_upload(binary, defaults, sizes, speedup, repeat, timeout):
                 try:
                     for k in range(-UPLOAD_WARMUP, 0):  # untimed: the client's own start-up (connection, caches)
                         items = waypoint_mission(sizes[0], seed=k)
-                        if client == "missionplan":
-                            upload_missionplan(url, items, client_cache=cache)
+                        if client.startswith("missionplan"):
+                            upload_missionplan(url, items, client_cache=cache, pipeline=client.endswith("--pipeline"))
                         elif ground is not None:
                             ground.upload(items)
                         else:
@@ -97,8 +97,9 @@ def bench_upload(binary, defaults, sizes, speedup, repeat, timeout):
                     for n in sizes:
                         items = waypoint_mission(n)
                         for _ in range(repeat):
-                            if client == "missionplan":
-                                ok, dt, note = upload_missionplan(url, items, client_cache=cache)
+                            if client.startswith("missionplan"):
+                                ok, dt, note = upload_missionplan(url, items, client_cache=cache,
+                                                                  pipeline=client.endswith("--pipeline"))
                             elif ground is not None:
                                 ok, dt, note = ground.upload(items)
                             else:
@@ -137,7 +138,7 @@ def bench_upload(binary, defaults, sizes, speedup, repeat, timeout):
     return 0
 
 
-UPLOAD_CLIENTS = ("missionplan", "MAVSDK mission_raw", "mavwp (MAVProxy style)")
+UPLOAD_CLIENTS = ("missionplan", "missionplan --pipeline", "MAVSDK mission_raw", "mavwp (MAVProxy style)")
 UPLOAD_WARMUP = 2  # untimed uploads per client before its timed ones
 
 

@@ -42,15 +42,17 @@ def _wait_heartbeat(conn, timeout_s):
     return None
 
 
-def upload_missionplan(url: str, items, timeout_s: float = 60.0, client_cache: dict | None = None):
-    """missionplan's MissionClient (one Link per URL, reused through ``client_cache``)."""
+def upload_missionplan(url: str, items, timeout_s: float = 60.0, client_cache: dict | None = None,
+                       pipeline: bool = False):
+    """missionplan's MissionClient (one Link per URL, reused through ``client_cache``; ``pipeline``:
+    items ahead of the requests to an ArduPilot vehicle, ``upload --pipeline``)."""
     from sitl.link import Link
     from sitl.transfer import MissionClient, TransferError
 
     cache = client_cache if client_cache is not None else {}
     if url not in cache:
         link = Link(url).open()
-        cache[url] = (link, MissionClient(link.wait_vehicle(timeout=10), retries=2))
+        cache[url] = (link, MissionClient(link.wait_vehicle(timeout=10), retries=2, pipeline=pipeline))
     _, client = cache[url]
     t0 = time.monotonic()
     try:

@@ -79,7 +79,7 @@ def run(args) -> int:
             raise InputError(None, "--obstacles-at", f"must be >= 0 seconds, got {args.obstacles_at!r}")
         obstacles = ((float(args.obstacles_at), load_obstacles(args.obstacles)),)
     opts = FlyOptions(timekeeping=args.timekeeping, clock=args.clock, verify=not args.no_verify, upload=not args.no_upload,
-                      set_nav_params=not args.no_nav_params, retries=args.retries, report=report,
+                      set_nav_params=not args.no_nav_params, retries=args.retries, pipeline=args.pipeline, report=report,
                       plots=not args.no_plots, tlog=tlog, live_view=not args.no_view,
                       arm_timeout_s=args.arm_timeout if args.arm_timeout is not None else ARM_TIMEOUT_S,
                       vehicle_wait_s=args.wait, timeout_s=args.timeout, signing_key=key,

@@ -49,6 +49,9 @@ def add_link_arguments(parser, retries: bool = True) -> None:
     if retries:
         parser.add_argument("--retries", type=int, default=2, metavar="N",
                             help="whole-upload retries per vehicle before giving up (default 2)")
+        parser.add_argument("--pipeline", action="store_true",
+                            help="to ArduPilot vehicles, send items ahead of the requests (several times "
+                                 "faster; off: the plain MAVLink exchange)")
 
 
 def for_each_vehicle(args, action) -> list[tuple[int, object, str | None]]:
@@ -122,7 +125,7 @@ def run(args) -> int:
         print(text if text.startswith("vehicle") else f"vehicle {vid}: {text}", flush=True)
 
     up = FleetUploader(conns, verify=args.verify, retries=args.retries, signing_key=key,
-                       vehicle_wait_s=args.wait, on_event=event)
+                       vehicle_wait_s=args.wait, on_event=event, pipeline=args.pipeline)
     results = up.upload(missions)
     bad = [r for r in results if not r.ok]
     if bad:
