@@ -31,7 +31,7 @@ item), so the times show the clients' own turnaround; uploads there are
 checked by the ACK only (it stores nothing).
 
     python tools/bench_upload.py [--sizes 51 201 501] [--repeat 15] [--vehicle sim|fast] [--shared-vehicle]
-                                 [--same-process] [--profile]
+                                 [--same-process] [--profile] [--pipeline]
 """
 
 from __future__ import annotations
@@ -98,6 +98,8 @@ def main(argv=None) -> int:
     ap.add_argument("--vehicle", choices=("sim", "fast"), default="sim")
     ap.add_argument("--profile", action="store_true", help="also show vehicle time and client turnaround per item")
     ap.add_argument("--shared-vehicle", action="store_true", help="all clients on one vehicle")
+    ap.add_argument("--pipeline", action="store_true", help="missionplan with upload --pipeline (items ahead "
+                    "of the requests; the simulated autopilot is ArduPilot-like)")
     ap.add_argument("--same-process", action="store_true", help="all clients in this process (one GIL, shared CPU "
                     "accounting) instead of a process each")
     args = ap.parse_args(argv)
@@ -130,7 +132,8 @@ def main(argv=None) -> int:
             conn = mavutil.mavlink_connection(url["mavwp (MAVProxy style)"], source_system=255,
                                               source_component=190)
         else:
-            kinds = {"MAVSDK mission_raw": "mavsdk", "missionplan": "missionplan", "mavwp (MAVProxy style)": "mavwp"}
+            kinds = {"MAVSDK mission_raw": "mavsdk", "mavwp (MAVProxy style)": "mavwp",
+                     "missionplan": "missionplan-pipeline" if args.pipeline else "missionplan"}
             workers = {c: ClientProcess(k, url[c]) for c, k in kinds.items()}  # MAVSDK connects first
         try:
             for r in range(args.repeat):
@@ -142,7 +145,7 @@ def main(argv=None) -> int:
                         if not args.same_process:
                             ok, dt, note = workers[c].upload(n, r * 7 + n)
                         elif c == "missionplan":
-                            ok, dt, note = upload_missionplan(url[c], items, client_cache=cache)
+                            ok, dt, note = upload_missionplan(url[c], items, client_cache=cache, pipeline=args.pipeline)
                         elif c.startswith("MAVSDK"):
                             ok, dt, note = mav.upload(items)
                         else:
@@ -166,7 +169,8 @@ def main(argv=None) -> int:
                     w.close()
             close_cache(check)
     med = {c: {n: statistics.median(v) for n, v in d.items()} for c, d in times.items()}
-    what = "minimal fast responder" if fast else "simulated autopilot"
+    what = ("minimal fast responder" if fast else "simulated autopilot") + (
+        "; missionplan with --pipeline" if args.pipeline else "")
     where = "one vehicle shared by all clients" if args.shared_vehicle else "a vehicle per client"
     print(f"Upload time, MISSION_COUNT -> final ACK, median (interquartile range, ms) of {args.repeat}; "
           f"{what} in its own process ({where}), UDP loopback")

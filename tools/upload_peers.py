@@ -484,14 +484,15 @@ def _client_worker(kind: str, url: str) -> None:
         from pymavlink import mavutil
 
         conn = mavutil.mavlink_connection(url, source_system=255, source_component=190)
-    elif kind == "missionplan":
-        upload_missionplan(url, waypoint_mission(3), client_cache=cache)  # connect (as the others do above)
+    elif kind.startswith("missionplan"):
+        pipeline = kind == "missionplan-pipeline"
+        upload_missionplan(url, waypoint_mission(3), client_cache=cache, pipeline=pipeline)  # connect (as above)
     print("ready", flush=True)
     try:
         for line in sys.stdin:
             n, seed = (int(x) for x in line.split())
             items = waypoint_mission(n, seed=seed)
-            if kind == "missionplan":
+            if kind.startswith("missionplan"):
                 res = upload_missionplan(url, items, client_cache=cache)
             elif kind == "mavsdk":
                 res = mav.upload(items)
