@@ -14,9 +14,9 @@ to the numpy formulation (``tools/plan_fingerprint.py`` checks it):
 - :func:`first_scores_single` / :func:`first_scores_geo` the best N-step
   sequence score per first heading (Eq. 33), sums taken with numpy's own
   pairwise summation (:func:`pairwise_sum`) so they are bit-identical;
-- :func:`guide_pick`, :func:`region_value`, :func:`masked_max`, :func:`look`
-  the small helpers of the policies (transfer step, subregion "done" test,
-  Eq. 4-7 look update).
+- :func:`guide_pick`, :func:`region_value`, :func:`region_excess`, :func:`region_worth`, :func:`masked_max`,
+  :func:`look` the small helpers of the policies (transfer step, subregion "done"
+  tests, Eq. 4-7 look update).
 
 Feasibility of one vehicle is passed as the tuple built by
 :func:`feasibility_args` (kind, dist, holes, final, has_final, k_, history,
@@ -426,6 +426,34 @@ def region_value(value, idx):  # pragma: no cover
         if v > top:
             top = v
     return top, pairwise_sum(buf, 0, n)
+
+
+@njit(cache=True)
+def region_excess(value, idx, tau):  # pragma: no cover
+    """sum of (value[idx] - tau) over the terms > 0, bit-identical to numpy's
+    ``e[e > 0].sum()`` with ``e = value[idx] - tau`` (gmm_rhc.subregion_excess)."""
+    n = idx.shape[0]
+    buf = np.empty(n)
+    m = 0
+    for j in range(n):
+        e = value[idx[j]] - tau
+        if e > 0:
+            buf[m] = e
+            m += 1
+    return pairwise_sum(buf, 0, m)
+
+
+@njit(cache=True)
+def region_worth(value, idx, tau):  # pragma: no cover
+    """(count, sum) of the value[idx] >= tau (gmm_rhc.patch_rate: the cells worth a look)."""
+    n = 0
+    total = 0.0
+    for j in range(idx.shape[0]):
+        v = value[idx[j]]
+        if v >= tau:
+            n += 1
+            total += v
+    return n, total
 
 
 @njit(cache=True)

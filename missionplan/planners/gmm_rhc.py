@@ -10,24 +10,72 @@
    a time with the N-step RHC of Eq. 33-34, scoring the increments of all
    the predicted looks as Eq. 33 reads (``region_gain_only=True`` counts only
    those inside the subregion; measured worse: mean efficiency 86.8 vs
-   88.9 % on 6 random maps, 90.6 vs 93.9 % on 4 paper-2-like maps). The
-   subregion is done when its remaining probability of detection has dropped
-   to (1 - g_s) of its initial value (every cell looked at once, on
-   average), or when none of its cells still offers an increment of at least
-   tau_T, the smallest increment the ideal paths of this T use (Eq. 9; short
-   missions skim the best cells, long ones cover more), or after
-   ``COVER_TIME_FACTOR`` * L_k steps. With all its subregions done a UAV
-   continues with the RHC on the whole map (towards the richest remaining
-   cells when the horizon sees nothing). All transfers are re-planned after
-   each step (table lookups), Eq. 14 holds between the UAVs, and arrival at
-   the end cell at exactly t = T is guaranteed by the engine
-   (:class:`missionplan.rhc.Fleet`).
+   88.9 % on 6 random maps, 90.6 vs 93.9 % on 4 paper-2-like maps). All
+   transfers are re-planned after each step (table lookups), Eq. 14 holds
+   between the UAVs, and arrival at the end cell at exactly t = T is
+   guaranteed by the engine (:class:`missionplan.rhc.Fleet`).
+
+The engine rules the paper leaves open are ours. They all measure a cell
+against tau_T, the smallest increment the ideal paths of this T use (Eq. 9,
+the N_u*T-th largest look; times ``threshold``): a look costs one step, and
+tau_T is what the ideal plan still gets for its last step, so a cell is
+*worth a look* when its increment is at least tau_T, and only the excess
+over tau_T is profit. Short missions thus skim the best cells, long ones
+cover more.
+
+- **Entry** (:func:`_entry_table`): the transfer to a subregion heads for its
+  cells worth a look, and the subregion counts as entered once one of them
+  is a move away; not for the nearest cell of its 3-sigma ellipse, whose rim
+  is mostly poor (entered there, the RHC drifted to richer neighbours and
+  the subregion's own heart was never flown: gen-9 T = 100, gen-19 T = 300).
+- **Done** (:func:`subregion_excess`): a subregion is done when the excess
+  over tau_T its cells still offer, sum (dP - tau_T)^+, is less than one
+  look's worth (tau_T), or has dropped to (1 - g_s) of its initial value
+  (every worthwhile cell looked at once, on average), or after
+  ``COVER_TIME_FACTOR`` * L_k steps. The excess rather than the whole sum
+  of dP: the 3-sigma ellipses hold many cells below tau_T whose sum kept
+  subregions "undone" long after their worthwhile cells were flown, and a
+  single leftover cell above tau_T kept the earlier max-based rule from
+  ever firing (UAVs spent whole missions in exhausted subregions).
+- **After** (:func:`patch_rate`): a UAV whose own subregions are all done
+  adopts the undone subregion where it adds most per step, travel
+  included (the average patch rate of Charnov's marginal value theorem):
+  only the cells worth a look that the teammates already working there
+  could not look at in the moves they have left count, the richest going
+  to them. Without that a UAV with a poor route (common at T = 100, when
+  most subregions hold nothing worth a look) ran the whole-map RHC in
+  poor cells near its start; counting teammates' capacity keeps it off a
+  rich, tight cluster a teammate will clear alone (paper-2-like maps).
+  When nothing is worth adopting it falls back to the RHC on the whole map
+  (towards the richest remaining cells when the horizon sees nothing) and
+  looks again after one horizon.
+
+Measured with this planner alone (mean efficiency over 20 random maps,
+seeds 1..20, at T = 100 / 300 / 500 / 700, then the mean; seeds 21..40 were
+held out while choosing; 10 ``like="paper-2"`` maps, mean over the T):
+
+- earlier rules (ellipse rim, done on max dP < tau_T or the whole sum,
+  whole-map RHC after): 82.7 / 87.6 / 92.3 / 96.5, mean 89.75; held out
+  89.19; paper-2-like 93.90;
+- entry and done rules only: 83.2 / 89.7 / 92.3 / 96.5, mean 90.41; held
+  out 89.94; paper-2-like 93.76;
+- all three: 86.4 / 89.7 / 92.3 / 96.6, mean 91.25; held out 90.68;
+  paper-2-like 93.94 (paper-scenario-2: 86.2 / 90.8 / 94.1 / 97.0).
+
+Tried and dropped (same runs): keeping a UAV inside its subregion (fly
+back when off by more than N: 87.1; zero weight on teammates' current
+subregions: 87.9), leaving a subregion once the excess is down to
+10-50 % (89.6-91.2), a T-aware coverage time-out (cells worth a look
+instead of L_k: no gain), a guide once the horizon collects under half an
+ideal look per step (+0.3, held out +0.15), leaving by the marginal value
+theorem against the next subregion (+0.4, held out +0.0, 1.5x the time),
+adoption by remaining value alone or by rate shared evenly with the
+teammates (random maps as good, paper-2-like T = 100 84.4 -> 81.7).
 
 Departures from the paper: exhaustive allocation instead of an auction
 (exact, see :mod:`missionplan.allocate`); lattice shortest paths instead of
-IFDS; the subregion "done" rule above (the paper does not give one we could
-apply on a lattice; the tau_T part raised the mean efficiency on random maps
-from 85.5 to 86.9 % and on paper-2-like maps from 87.3 to 90.9 %).
+IFDS; the engine rules above (the paper gives none we could apply on a
+lattice).
 """
 
 from __future__ import annotations
@@ -46,8 +94,11 @@ COVER_TIME_FACTOR = 1.0
 """A UAV leaves a subregion after this many times its coverage time L_k at most."""
 
 DONE_THRESHOLD = 1.0
-"""A subregion is done when no cell in it offers an increment of at least this many tau_T
-(tau_T: the smallest of the N_u*T increments of the ideal paths, Eq. 9)."""
+"""tau_T in units of the smallest of the N_u*T increments of the ideal paths (Eq. 9): the
+increment a cell must offer to be worth a look (module docstring)."""
+
+ENTRY_MOVES = 1
+"""A subregion counts as entered once one of its cells worth a look is this many moves away."""
 
 
 class GMMRHCPlanner:
@@ -64,11 +115,7 @@ class GMMRHCPlanner:
                  cover_time_factor: float = COVER_TIME_FACTOR, threshold: float | None = DONE_THRESHOLD,
                  order: str = "priority", allocation_rank: int = 0, region_gain_only: bool = False,
                  allocation_objective: str = "EA", outside_weight: float | None = None,
-                 stay_in_region: bool = False, gain_floor: float = 0.0, guide_frac: float = 0.5,
-                 done_mass: bool = False, busy: str | None = None, after: str | None = None,
-                 guide_tau: float = 0.0, entry: str | None = None, entry_reach: int = 1,
-                 cover: str | None = None, leave_after: int = 0, mvt: float = 0.0, mvt_window: int = 4,
-                 mvt_any: bool = False, after_free: bool = False, share_model: bool = False):
+                 stay_in_region: bool = False):
         self.horizon = int(horizon)
         self.max_components = int(max_components)
         self.samples = int(samples)
@@ -83,21 +130,6 @@ class GMMRHCPlanner:
         self.region_gain_only = bool(region_gain_only)
         self.allocation_objective = allocation_objective
         self.stay_in_region = bool(stay_in_region)
-        self.gain_floor = float(gain_floor)
-        self.guide_frac = float(guide_frac)
-        self.done_mass = done_mass
-        self.busy = busy
-        self.after = after
-        self.guide_tau = float(guide_tau)
-        self.entry = entry
-        self.entry_reach = int(entry_reach)
-        self.cover = cover
-        self.leave_after = int(leave_after)
-        self.mvt = float(mvt)
-        self.mvt_window = int(mvt_window)
-        self.mvt_any = bool(mvt_any)
-        self.after_free = bool(after_free)
-        self.share_model = bool(share_model)
         # weight of increments outside the current subregion in its RHC (1: all looks, 0: region only)
         self.outside_weight = (0.0 if region_gain_only else 1.0) if outside_weight is None else float(outside_weight)
 
@@ -140,58 +172,35 @@ class GMMRHCPlanner:
 
     def plan(self, grid: Grid, vehicles, steps: int, rng: np.random.Generator, progress=None,
              decomposition=None) -> PlannerOutput:
-        """Sect. 3.4, Table 1: the concurrent RHC over the allocated subregions."""
+        """Sect. 3.4, Table 1: the concurrent RHC over the allocated subregions (engine rules: module
+        docstring)."""
         fleet = self.prepare(grid, vehicles, steps, rng, decomposition)
         pri, alloc = self.priority_, self.allocation_
         weights = [np.append(m.astype(float), 0.0) for m in pri.cells]
         ow = self.outside_weight
         rhc_weights = [None if ow == 1.0 else np.where(w > 0, 1.0, ow) for w in weights]
-        value0 = fleet.value.copy()
-        init = [float(value0[:-1][m].sum()) for m in pri.cells]
         region_idx = [np.flatnonzero(m) for m in pri.cells]
         frac = (1.0 - grid.detection_probability) if self.done_fraction is None else self.done_fraction
         queue = [list(r) for r in alloc.routes]
         if self.order == "nearest":
             queue = [self._nearest_chain(grid, v, r) for v, r in zip(vehicles, queue)]
-        low = [0] * len(vehicles)
-        hist = [[] for _ in vehicles]
         entered = [None] * len(vehicles)         # step at which the current subregion was entered
+        idle_until = [0] * len(vehicles)         # an idle UAV looks for a subregion to adopt again from then
         guides: dict = {}
+        tau = 0.0 if self.threshold is None else float(self.threshold) * ideal_tau(grid, steps * len(vehicles))
+        init = [subregion_excess(fleet.value, idx, tau) for idx in region_idx]
 
-        tau = 0.0
-        if self.threshold is not None:
-            from ..looks import _top_increments_single, _greedy_looks
-            k_looks = steps * len(vehicles)
-            vals = (_top_increments_single(grid, k_looks) if grid.single_cell_looks else _greedy_looks(grid, k_looks))[1]
-            tau = float(self.threshold) * (float(vals[-1]) if len(vals) else 0.0)
-        floor = GAIN_EPS
-        if self.gain_floor > 0:
-            from ..looks import _top_increments_single, _greedy_looks
-            k_looks = steps * len(vehicles)
-            vals = (_top_increments_single(grid, k_looks) if grid.single_cell_looks else _greedy_looks(grid, k_looks))[1]
-            floor = max(GAIN_EPS, self.gain_floor * (float(vals[-1]) if len(vals) else 0.0))
+        finished: set = set()                    # done subregions stay done (the increments only shrink)
 
-        def remaining_value(k: int) -> float:
-            if self.done_mass == "excess":
-                v = fleet.value[region_idx[k]] - tau
-                e = float(v[v > 0].sum())
-                return e if e >= tau else 0.0
-            if self.done_mass:
-                v = fleet.value[region_idx[k]]
-                return float(v[v >= tau].sum())
-            top, total = K.region_value(fleet.value, region_idx[k])     # max and numpy's sum of value[idx]
-            if tau > 0 and top < tau:
-                return 0.0
-            return float(total)
-
-        if self.done_mass:
-            init = [remaining_value(k) for k in range(len(pri.cells))]
+        def done(k: int) -> bool:
+            if k in finished:
+                return True
+            if subregion_excess(fleet.value, region_idx[k], tau) <= frac * init[k] + GAIN_EPS:
+                finished.add(k)
+                return True
+            return False
 
         guide_idx: dict = {}                     # guide table id -> its target cells (flat indices)
-        cover_L = list(pri.L)
-        if self.cover == "tau" and tau > 0:
-            F = max(1.0, float((grid.footprints[grid.free.ravel()] < grid.n).sum(1).mean()))
-            cover_L = [max(1.0, float(np.count_nonzero(value0[region_idx[k]] >= tau)) / F) for k in range(len(region_idx))]
 
         def guide_max(gd, w) -> float:
             """max of the (weighted) remaining value on the guide's targets (kernels.masked_max)."""
@@ -200,215 +209,86 @@ class GMMRHCPlanner:
                 idx = guide_idx[id(gd)] = (gd, np.flatnonzero(gd.target))
             return K.masked_max(fleet.value, w if w is not None else _NO_WEIGHT, w is not None, idx[1])
 
-        busy_cache: dict = {}
-
-        def busy_weight(i, k):
-            """Weight 0 on the cells of the teammates' current subregions (other than k)."""
-            others = frozenset(queue[j][0] for j in range(len(queue)) if j != i and queue[j] and entered[j] is not None) - {k}
-            if not others:
-                return None if k is None else rhc_weights[k]
-            key = (k, others)
-            w = busy_cache.get(key)
-            if w is None:
-                w = np.ones(grid.n + 1)
-                for o in others:
-                    w[:-1][pri.cells[o]] = 0.0
-                w[-1] = 0.0
-                busy_cache[key] = w
-            return w
-
-        tau_look = 0.0
-        if self.guide_tau > 0 or self.entry is not None or self.mvt > 0:
-            from ..looks import _top_increments_single, _greedy_looks
-            k_looks = steps * len(vehicles)
-            vals = (_top_increments_single(grid, k_looks) if grid.single_cell_looks else _greedy_looks(grid, k_looks))[1]
-            tau_look = float(vals[-1]) if len(vals) else 0.0
-        free_flat = grid.free.ravel()
-
-        def tau_guide(fl, i, cand, key, w):
-            """Guide towards the nearest cells still worth an ideal look (value >= tau_T), rebuilt when stale."""
-            gd = guides.get(key)
-            if gd is not None:
-                idx = guide_idx[id(gd)][1]
-                if idx.size == 0 or (fl.value[idx] * (1.0 if w is None else w[idx])).min() < tau_look:
-                    gd = None
-            if gd is None:
-                v = fl.value[:-1] if w is None else fl.value[:-1] * w[:-1]
-                tgt = (v >= tau_look) & free_flat
-                if not tgt.any():
-                    return None
-                gd = guides[key] = ReachTable(grid, tgt)
-                guide_idx[id(gd)] = (gd, np.flatnonzero(gd.target))
-            return guide_choice(fl, i, cand, gd)
-
-        def entry_guide(fl, k):
-            """Transfer table to the cells of subregion k still worth an ideal look (rebuilt when stale)."""
-            key = ("enter", k)
-            gd = guides.get(key)
-            if gd is not None:
-                idx = guide_idx[id(gd)][1]
-                if fl.value[idx].min() < tau_look:
-                    gd = None
-            if gd is None:
-                tgt = pri.cells[k] & (fl.value[:-1] >= tau_look)
-                if not tgt.any():
-                    return None
-                gd = guides[key] = ReachTable(grid, tgt)
-                guide_idx[id(gd)] = (gd, np.flatnonzero(gd.target))
-            return gd
+        def entry_table(k: int):
+            """Transfer table to subregion k's cells worth a look, built on first use (kept: a UAV
+            arriving where a teammate has been meanwhile starts its RHC there all the same)."""
+            if ("entry", k) not in guides:
+                guides["entry", k] = _entry_table(grid, pri.cells[k], fleet.value, tau)
+            return guides["entry", k]
 
         def whole_map(i, cand):
-            h, s = rhc_choice(fleet, i, cand, self.horizon, weight=busy_weight(i, None) if self.busy == "mask-all" else None)
-            if self.guide_tau > 0:
-                if s >= self.guide_tau * min(self.horizon, fleet.remaining) * tau_look:
-                    return h
-                hg = tau_guide(fleet, i, cand, "map", None)
-                return h if hg is None else hg
-            if s > floor:
+            h, s = rhc_choice(fleet, i, cand, self.horizon)
+            if s > GAIN_EPS:
                 return h
             gd = guides.get("map")
-            if gd is None or guide_max(gd, None) <= floor:
-                gd = guides["map"] = value_guide(fleet, frac=self.guide_frac)
+            if gd is None or guide_max(gd, None) <= GAIN_EPS:
+                gd = guides["map"] = value_guide(fleet)
             return guide_choice(fleet, i, cand, gd) if gd is not None else h
 
-        def patch_rate(fl, i, q):
-            """Value per step of flying to subregion q and covering its cells worth a look (Charnov's
-            marginal-value comparison: the average rate there, travel included)."""
-            v = fl.value[region_idx[q]]
-            worth = v[v >= tau_look]
-            n_w = worth.size
-            if n_w == 0:
-                return 0.0
-            c = int(fl.cell[i])
-            h0 = int(fl.head[i])
-            tab = self.region_tables_[q]
-            d = float(tab.dist_[h0, c] if h0 >= 0 else tab.dist_[:, c].min())
-            r = fl.remaining - d
-            if r <= 0:
-                return 0.0
-            V = float(worth.sum())
-            if self.share_model:
-                mates = sum(1 for j in range(len(queue)) if j != i and queue[j] and queue[j][0] == q)
-                if mates:
-                    n_left = n_w - d * mates                   # cells the teammates take before I arrive
-                    if n_left <= 0:
-                        return 0.0
-                    V *= n_left / n_w
-                    n_w = n_left / (mates + 1.0)               # my share of the cells left
-                    V /= mates + 1.0
-            m = min(n_w, r)
-            got = V * (m / n_w)
-            return got / (d + m)
+        def moves_to(fl: Fleet, j: int, k: int) -> int:
+            """Least moves of UAV j to subregion k (0 once it has entered it)."""
+            if queue[j] and queue[j][0] == k and entered[j] is not None:
+                return 0
+            tab = self.region_tables_[k]
+            c, h = int(fl.cell[j]), int(fl.head[j])
+            return int(tab.dist_[h, c]) if h >= 0 else int(tab.dist_[:, c].min())
 
-        def adopt(fl, i, exclude=None, free_only=False):
-            """An undone subregion for a UAV whose own are done: best remaining value per step."""
+        def adopt(fl: Fleet, i: int):
+            """The undone subregion where UAV i adds most per step (patch_rate), or None."""
+            working: dict = {}                     # subregion -> teammates working on it
+            for j, q in enumerate(queue):
+                if j != i and q:
+                    working.setdefault(q[0], []).append(j)
             best, bk = 0.0, None
-            c = int(fl.cell[i])
-            h = int(fl.head[i])
-            for k in range(len(pri.cells)):
-                if k == exclude:
+            for k in range(len(region_idx)):
+                if done(k):
                     continue
-                if free_only and any(queue[j] and queue[j][0] == k for j in range(len(queue)) if j != i):
+                d = moves_to(fl, i, k)
+                if d >= fl.remaining:
                     continue
-                rem = remaining_value(k)
-                if rem <= frac * init[k] + GAIN_EPS:
+                n_w, _ = K.region_worth(fl.value, region_idx[k], tau)
+                cap = sum(max(0, fl.remaining - moves_to(fl, j, k)) for j in working.get(k, ()))
+                if n_w <= cap:
                     continue
-                d = self.region_tables_[k].dist_[h, c] if h >= 0 else self.region_tables_[k].dist_[:, c].min()
                 v = fl.value[region_idx[k]]
-                if self.after == "share":
-                    others = sum(1 for j in range(len(queue)) if j != i and queue[j] and queue[j][0] == k)
-                    score = patch_rate(fl, i, k) / (1.0 + others)
-                elif self.after == "patch":
-                    score = patch_rate(fl, i, k)
-                elif self.after == "rate":
-                    ncov = float(np.count_nonzero(v >= tau)) if tau > 0 else float(len(v))
-                    score = rem / (float(d) + max(1.0, ncov))
-                elif self.after == "near":
-                    score = 1.0 / (1.0 + float(d))
-                else:
-                    score = rem
-                if d > fl.remaining:
-                    continue
-                if score > best:
-                    best, bk = score, k
+                r = patch_rate(v[v >= tau], d, fl.remaining, cap)
+                if r > best:
+                    best, bk = r, k
             return bk
 
         def policy(fl: Fleet, i: int, cand: np.ndarray) -> int:
             while queue[i]:
                 k = queue[i][0]
                 spent = 0 if entered[i] is None else fl.t - entered[i]
-                if remaining_value(k) <= frac * init[k] + GAIN_EPS or spent > self.cover_time_factor * cover_L[k] + self.horizon:
+                if done(k) or spent > self.cover_time_factor * pri.L[k] + self.horizon:
                     queue[i].pop(0)
                     entered[i] = None
-                    hist[i] = []
                     continue
                 break
-            if not queue[i] and self.after is not None:
-                k = adopt(fl, i, free_only=self.after_free) if self.after_free else adopt(fl, i)
-                if k is not None:
-                    queue[i].append(k)
-                    return policy(fl, i, cand)
             if not queue[i]:
-                return whole_map(i, cand)
+                k = adopt(fl, i) if fl.t >= idle_until[i] else None
+                if k is None:
+                    if fl.t >= idle_until[i]:
+                        idle_until[i] = fl.t + self.horizon    # look again after one horizon
+                    return whole_map(i, cand)
+                queue[i].append(k)
             k = queue[i][0]
-            if entered[i] is None and self.entry == "tau":
-                gd = entry_guide(fl, k)
-                c = int(fl.cell[i])
-                d = 0 if gd is None else int(gd.dist_[:, c].min() if fl.head[i] < 0 else gd.dist_[fl.head[i], c])
-                if d <= self.entry_reach:
+            if entered[i] is None:
+                gd = entry_table(k)
+                c, h = int(fl.cell[i]), int(fl.head[i])
+                if gd is None or (int(gd.dist_[h, c]) if h >= 0 else int(gd.dist_[:, c].min())) <= ENTRY_MOVES:
                     entered[i] = fl.t
                 else:
                     return guide_choice(fl, i, cand, gd)
-            if entered[i] is None:
-                if pri.cells[k][fl.cell[i]]:
-                    entered[i] = fl.t
-                else:
-                    return guide_choice(fl, i, cand, self.region_tables_[k])
             elif self.stay_in_region and not pri.cells[k][fl.cell[i]] and \
                     int(self.region_tables_[k].dist_[:, fl.cell[i]].min()) > self.horizon:
                 return guide_choice(fl, i, cand, self.region_tables_[k])   # drifted off: fly back
-            if self.busy == "steer":
-                for j in range(len(queue)):
-                    if j != i and queue[j] and entered[j] is not None and queue[j][0] != k and pri.cells[queue[j][0]][fl.cell[i]]:
-                        return guide_choice(fl, i, cand, self.region_tables_[k])
-            w_rhc = busy_weight(i, k) if self.busy in ("mask", "mask-all") else rhc_weights[k]
-            h, s = rhc_choice(fl, i, cand, self.horizon, weight=w_rhc)
-            if self.mvt > 0:
-                hist[i].append(s / max(1, min(self.horizon, fl.remaining)))
-                if len(hist[i]) >= self.mvt_window:
-                    here = float(np.mean(hist[i][-self.mvt_window:]))
-                    nxt = [q for q in queue[i][1:] if remaining_value(q) > frac * init[q] + GAIN_EPS][:1]
-                    if not nxt and self.mvt_any:
-                        queue[i].pop(0)
-                        a = adopt(fl, i, exclude=k, free_only=True)
-                        queue[i].insert(0, k)
-                        nxt = [] if a is None else [a]
-                    best_next = max((patch_rate(fl, i, q) for q in nxt), default=0.0)
-                    if here < self.mvt * best_next:
-                        queue[i].pop(0)
-                        entered[i] = None
-                        hist[i] = []
-                        if nxt[0] not in queue[i]:
-                            queue[i].insert(0, nxt[0])
-                        return policy(fl, i, cand)
-            if self.guide_tau > 0:
-                if s >= self.guide_tau * min(self.horizon, fl.remaining) * tau_look:
-                    low[i] = 0
-                    return h
-                low[i] += 1
-                if self.leave_after and low[i] >= self.leave_after:
-                    low[i] = 0
-                    queue[i].pop(0)
-                    entered[i] = None
-                    return policy(fl, i, cand)
-                hg = tau_guide(fl, i, cand, k, weights[k])
-                if hg is not None:
-                    return hg
-            if s > floor:
+            h, s = rhc_choice(fl, i, cand, self.horizon, weight=rhc_weights[k])
+            if s > GAIN_EPS:
                 return h
             gd = guides.get(k)
-            if gd is None or guide_max(gd, weights[k]) <= floor:
-                gd = guides[k] = value_guide(fl, weights[k], frac=self.guide_frac)
+            if gd is None or guide_max(gd, weights[k]) <= GAIN_EPS:
+                gd = guides[k] = value_guide(fl, weights[k])
             if gd is None:
                 queue[i].pop(0)
                 entered[i] = None
@@ -426,6 +306,52 @@ class GMMRHCPlanner:
                            "EA_i": [round(float(x), 3) for x in alloc.EA_i], "method": alloc.method},
         }
         return PlannerOutput(paths, info)
+
+
+def ideal_tau(grid: Grid, looks: int) -> float:
+    """tau_T: the smallest of the ``looks`` = N_u*T increments the ideal paths use (Eq. 9-10)."""
+    from ..looks import _greedy_looks, _top_increments_single
+
+    vals = (_top_increments_single(grid, looks) if grid.single_cell_looks else _greedy_looks(grid, looks))[1]
+    return float(vals[-1]) if len(vals) else 0.0
+
+
+def subregion_excess(value: np.ndarray, idx: np.ndarray, tau: float) -> float:
+    """The "done" measure of a subregion (module docstring): sum over its cells ``idx`` of the
+    increments' excess over tau_T, (dP - tau)^+ (Eq. 7); 0 when less than one look's worth (tau)
+    is left. With tau = 0 it is the subregion's remaining sum of dP."""
+    if tau <= 0:
+        return float(K.region_value(value, idx)[1])
+    s = float(K.region_excess(value, idx, float(tau)))     # numpy's sum of (value[idx] - tau)^+
+    return s if s >= tau else 0.0
+
+
+def patch_rate(worth: np.ndarray, d: int, remaining: int, capacity: int = 0) -> float:
+    """Value per step a UAV adds by adopting a subregion (Charnov's average patch rate, travel
+    included, counting only what the teammates there could not collect in time).
+
+    ``worth``: the increments dP (Eq. 7) of the subregion's cells worth a look (dP >= tau_T),
+    one step each; the UAV needs ``d`` moves to get there and has ``remaining`` moves. The
+    teammates already working there can still look at ``capacity`` cells (their moves left
+    after their own transfers); they take the richest first (the RHC does), so the UAV adds
+    the best of the rest, as many as its moves after the transfer allow. Returns that value /
+    (d + its looks there), 0 when nothing would be left for it.
+    """
+    r = remaining - d
+    left = worth.size - max(0, int(capacity))
+    if left <= 0 or r <= 0:
+        return 0.0
+    m = min(left, r)
+    rest = np.sort(worth)[:left] if capacity > 0 else worth
+    got = float(rest.sum()) if m == left else float(np.sort(rest)[left - m:].sum())
+    return got / (d + m)
+
+
+def _entry_table(grid: Grid, region: np.ndarray, value: np.ndarray, tau: float) -> ReachTable | None:
+    """ReachTable to the cells of ``region`` (flat mask) whose increment is worth a look
+    (value >= tau_T; all its cells when tau = 0), None when there are none."""
+    target = region & (value[:-1] >= tau)
+    return ReachTable(grid, target) if target.any() else None
 
 
 @register("gmm-rhc", description="GMM decomposition + allocation + concurrent N-step RHC (the paper, Sect. 3)")
