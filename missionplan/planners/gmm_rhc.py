@@ -30,9 +30,9 @@ cover more.
   the subregion's own heart was never flown: gen-9 T = 100, gen-19 T = 300).
 - **Done** (:func:`subregion_excess`): a subregion is done when the excess
   over tau_T its cells still offer, sum (dP - tau_T)^+, is less than one
-  look's worth (tau_T), or has dropped to (1 - g_s) of its initial value
-  (every worthwhile cell looked at once, on average), or after
-  ``COVER_TIME_FACTOR`` * L_k steps. The excess rather than the whole sum
+  look's worth (tau_T), or to what would be left after one more look at
+  every cell (value times (1 - g), Eq. 7: every cell looked at once; for
+  g_s = 0.95 about nothing), or after ``COVER_TIME_FACTOR`` * L_k steps. The excess rather than the whole sum
   of dP: the 3-sigma ellipses hold many cells below tau_T whose sum kept
   subregions "undone" long after their worthwhile cells were flown, and a
   single leftover cell above tau_T kept the earlier max-based rule from
@@ -59,8 +59,13 @@ held out while choosing; 10 ``like="paper-2"`` maps, mean over the T):
   89.19; paper-2-like 93.90;
 - entry and done rules only: 83.2 / 89.7 / 92.3 / 96.5, mean 90.41; held
   out 89.94; paper-2-like 93.76;
-- all three: 86.4 / 89.7 / 92.3 / 96.6, mean 91.25; held out 90.68;
-  paper-2-like 93.94 (paper-scenario-2: 86.2 / 90.8 / 94.1 / 97.0).
+- all three: 86.4 / 89.3 / 92.6 / 96.6, mean 91.22; held out 90.49;
+  paper-2-like 94.12 (paper-scenario-2: 86.2 / 91.9 / 94.2 / 98.0).
+  "Done" at (1 - g_s) of the initial excess instead of the excess after
+  one more look gave 91.25 / 90.68 / 93.94 at g_s = 0.95, but at g_s = 0.5
+  and 0.2 (10 random maps, T = 100 / 300) 83.2 / 91.1 and 85.0 / 91.7
+  against 85.9 / 93.8 and 86.2 / 93.3 (earlier rules 81.5 / 90.4 and
+  82.3 / 89.1): with g_s = 0.5 it let half the excess count as done.
 
 Tried and dropped (same runs): keeping a UAV inside its subregion (fly
 back when off by more than N: 87.1; zero weight on teammates' current
@@ -106,7 +111,10 @@ class GMMRHCPlanner:
     ``decomposition_``, ``priority_``, ``allocation_``, ``region_tables_``.
 
     ``weighted_gmm`` (fit p*g on cells instead of sampled p) is off for the
-    paper's method; the ``best`` planner may switch it on.
+    paper's method; the ``best`` planner may switch it on. ``threshold``: tau_T in units of
+    the ideal plan's smallest look (None: tau = 0, every cell worth a look); ``done_fraction``:
+    a subregion is done when its excess over tau_T drops to this fraction of the initial one
+    (None: to the excess left after one more look at every cell; module docstring).
     """
 
     def __init__(self, horizon: int = 4, max_components: int = 8, samples: int = 10000,
@@ -180,7 +188,6 @@ class GMMRHCPlanner:
         ow = self.outside_weight
         rhc_weights = [None if ow == 1.0 else np.where(w > 0, 1.0, ow) for w in weights]
         region_idx = [np.flatnonzero(m) for m in pri.cells]
-        frac = (1.0 - grid.detection_probability) if self.done_fraction is None else self.done_fraction
         queue = [list(r) for r in alloc.routes]
         if self.order == "nearest":
             queue = [self._nearest_chain(grid, v, r) for v, r in zip(vehicles, queue)]
@@ -188,14 +195,18 @@ class GMMRHCPlanner:
         idle_until = [0] * len(vehicles)         # an idle UAV looks for a subregion to adopt again from then
         guides: dict = {}
         tau = 0.0 if self.threshold is None else float(self.threshold) * ideal_tau(grid, steps * len(vehicles))
-        init = [subregion_excess(fleet.value, idx, tau) for idx in region_idx]
+        if self.done_fraction is None:           # the excess left after one more look at every cell
+            once = fleet.value * fleet.q
+            limit = [subregion_excess(once, idx, tau) for idx in region_idx]
+        else:
+            limit = [self.done_fraction * subregion_excess(fleet.value, idx, tau) for idx in region_idx]
 
         finished: set = set()                    # done subregions stay done (the increments only shrink)
 
         def done(k: int) -> bool:
             if k in finished:
                 return True
-            if subregion_excess(fleet.value, region_idx[k], tau) <= frac * init[k] + GAIN_EPS:
+            if subregion_excess(fleet.value, region_idx[k], tau) <= limit[k] + GAIN_EPS:
                 finished.add(k)
                 return True
             return False
