@@ -71,7 +71,8 @@ def test_launch_upload_verify_fly(backend, tmp_path):
             for sid, link in links.items():
                 v = link.wait_vehicle(sid, timeout=10)
                 items = mission(homes[sid - 1][1:4])
-                report = MissionClient(v).upload(items, verify=True)  # raises unless the download matches
+                # vehicle 2 with upload --pipeline (items ahead of the requests): the same mission, intact
+                report = MissionClient(v, pipeline=sid == 2).upload(items, verify=True)  # raises unless it matches
                 assert report.n_items == len(items) and report.verified == "download"
                 cmd = CommandClient(v)
                 assert cmd.param_get("WPNAV_SPEED") == 800.0  # the bridge's missionplan.parm
