@@ -884,11 +884,11 @@ class Link:
                             answered = fn(req[1], req[2])
                         except Exception:  # a responder's bug must not stop the link
                             log.exception("responder %r failed", fn)
+                        if answered and self._spin_credit > 0 and _Spin.ok():  # the next request is due soon
+                            spin_until = clock() + SPIN_S
+                            self.polls_ += 1
                         if answered == CONSUMED:
                             if alone:  # nobody else to tell: back to the socket at once
-                                if udp and self._spin_credit > 0 and _Spin.ok():
-                                    spin_until = clock() + SPIN_S
-                                    self.polls_ += 1
                                 continue
                             skip = owner
                         if alone:
@@ -896,9 +896,6 @@ class Link:
                     m = _request_msg(req, data)
                     m.answered = answered
                     self._handle(m, addr, now_wall, skip)
-                    if answered and self._spin_credit > 0 and _Spin.ok():
-                        spin_until = clock() + SPIN_S
-                        self.polls_ += 1
                     continue
                 # anything else (and a request whose signature fails: pymavlink's parser rejects it) below
             try:
