@@ -243,7 +243,9 @@ class UploadEngine:
     asked for), DONE. Methods return lists of actions: ``("count",)``,
     ``("item", seq)``, ``("list",)`` (a MISSION_REQUEST_LIST probe: a vehicle
     still receiving answers DENIED, a finished one MISSION_COUNT). ``outcome`` is set when done;
-    ``deadline`` is the time :meth:`on_timer` wants to run next.
+    ``deadline`` is the time :meth:`on_timer` wants to run next. ``pipeline`` > 0: each new request
+    also sends the items up to that many ahead of it (once each; an item in flight is not sent again
+    when its own request comes), as :class:`MissionClient` does for ArduPilot with ``pipeline``.
     """
 
     def __init__(self, n_items: int, turnaround: Turnaround | None = None, pipeline: int = 0):
