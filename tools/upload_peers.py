@@ -222,6 +222,25 @@ def free_port_block(n: int, start: int = 20000, stop: int = 60000) -> int:
     raise RuntimeError("no free port block")
 
 
+def _stop(proc) -> None:
+    """End a helper process: SIGTERM, then SIGKILL after 10 s."""
+    proc.terminate()
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+def _start_ready(what: str, *args: str):
+    """Run this script with ``args`` (one of its helper subcommands) and wait for its ``ready`` line."""
+    proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), *args], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    if not proc.stdout.readline().startswith(b"ready"):
+        _stop(proc)
+        raise RuntimeError(f"{what} failed: {proc.stderr.read().decode()[-500:]}")
+    return proc
+
+
 @contextmanager
 def sim_process(n: int, base_port: int, *extra: str):
     """``missionplan sim`` with n vehicles on base_port+1.. in its own process (its own GIL, like a real vehicle)."""
@@ -233,30 +252,18 @@ def sim_process(n: int, base_port: int, *extra: str):
             raise RuntimeError(f"missionplan sim exited: {proc.stderr.read().decode()[-500:]}")
         yield proc
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        _stop(proc)
 
 
 @contextmanager
 def relay_process(pairs: list[tuple[int, int]], loss: float, dup: float = 0.0, jitter_ms: float = 0.0, seed: int = 1):
     """One process running a :class:`sitl.relay.UdpRelay` per (listen port, vehicle port) pair."""
     spec = ",".join(f"{a}:{b}" for a, b in pairs)
-    proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "relay-farm", spec, str(loss), str(dup),
-                             str(jitter_ms), str(seed)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = _start_ready("relay farm", "relay-farm", spec, str(loss), str(dup), str(jitter_ms), str(seed))
     try:
-        line = proc.stdout.readline()
-        if not line.startswith(b"ready"):
-            raise RuntimeError(f"relay farm failed: {proc.stderr.read().decode()[-500:]}")
         yield proc
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        _stop(proc)
 
 
 def _relay_farm(spec: str, loss: str, dup: str, jitter: str, seed: str) -> None:
@@ -368,19 +375,11 @@ def fast_vehicle_process(port: int, n: int = 1):
     procs = []
     try:
         for k in range(n):
-            proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "fast-vehicle", str(port + k)],
-                                    cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-            procs.append(proc)
-            if not proc.stdout.readline().startswith(b"ready"):
-                raise RuntimeError(f"fast vehicle failed: {proc.stderr.read().decode()[-500:]}")
+            procs.append(_start_ready("fast vehicle", "fast-vehicle", str(port + k)))
         yield procs
     finally:
         for proc in procs:
-            proc.terminate()
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+            _stop(proc)
 
 
 if __name__ == "__main__" and len(sys.argv) > 1 and sys.argv[1] == "fast-vehicle":
@@ -449,19 +448,11 @@ def _profiled_sim(n: str, base_port: str, log_path: str) -> None:
 @contextmanager
 def profiled_sim_process(n: int, base_port: int, log_path):
     """Like :func:`sim_process`, the vehicles' sockets stamped (``bench_upload.py --profile``)."""
-    proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "profiled-sim", str(n), str(base_port),
-                             str(log_path)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = _start_ready("profiled sim", "profiled-sim", str(n), str(base_port), str(log_path))
     try:
-        if not proc.stdout.readline().startswith(b"ready"):
-            raise RuntimeError(f"profiled sim failed: {proc.stderr.read().decode()[-500:]}")
         yield proc
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        _stop(proc)
 
 
 if __name__ == "__main__" and len(sys.argv) > 1 and sys.argv[1] == "profiled-sim":
