@@ -187,6 +187,28 @@ def _sweep_box(k, Lm, ax, ay, ex, ey, wx, wy, free_end):  # pragma: no cover
 
 
 @njit(cache=True)
+def _mark_blocked(blk, k, ox, oy, sx, sy, oh, close, value):  # pragma: no cover
+    """Set ``blk[h, x, y]`` to ``value`` for the states (heading, cell) the move into which at move k is
+    forbidden by the other vehicles: their cells (Eq. 14) and moves closer than the separation rule."""
+    no = ox.shape[0]
+    _, wx, wy = blk.shape
+    for o in range(no):
+        cx, cy = ox[o, k], oy[o, k]
+        if 0 <= cx < wx and 0 <= cy < wy:
+            for h in range(8):
+                blk[h, cx, cy] = value
+        ho = oh[o, k]
+        for h in range(8):
+            dx, dy = _MOVES[h, 0], _MOVES[h, 1]
+            for rx in range(-2, 3):
+                for ry in range(-2, 3):
+                    if close[h, ho, rx + 2, ry + 2]:
+                        x, y = sx[o, k] + rx + dx, sy[o, k] + ry + dy
+                        if 0 <= x < wx and 0 <= y < wy:
+                            blk[h, x, y] = value
+
+
+@njit(cache=True)
 def _viterbi(gain, mok, h_a, ax, ay, ex, ey, Lm, ox, oy, sx, sy, oh, close, free_end):  # pragma: no cover
     """Viterbi sweep over (heading, cell) of the box for ``Lm`` moves (module docstring).
 
@@ -201,14 +223,15 @@ def _viterbi(gain, mok, h_a, ax, ay, ex, ey, Lm, ox, oy, sx, sy, oh, close, free
     straight, then -1) into each state at each move.
     """
     wx, wy = gain.shape
-    no = ox.shape[0]
     best = np.full((8, wx, wy), NEG)
     best[h_a, ax, ay] = 0.0
     back = np.zeros((Lm, 8, wx, wy), dtype=np.int8)
+    blk = np.zeros((8, wx, wy), dtype=np.bool_)
     for k in range(Lm):
         nb = np.full((8, wx, wy), NEG)
         add = k < Lm - 1 or free_end
         xa, xb, ya, yb = _sweep_box(k, Lm, ax, ay, ex, ey, wx, wy, free_end)
+        _mark_blocked(blk, k, ox, oy, sx, sy, oh, close, True)
         for h in range(8):
             dx, dy = _MOVES[h, 0], _MOVES[h, 1]
             hm, hp = (h + 7) % 8, (h + 1) % 8
@@ -218,7 +241,7 @@ def _viterbi(gain, mok, h_a, ax, ay, ex, ey, Lm, ox, oy, sx, sy, oh, close, free
                     continue
                 for y in range(ya, yb + 1):
                     py = y - dy
-                    if py < 0 or py >= wy or not mok[h, px, py]:
+                    if py < 0 or py >= wy or not mok[h, px, py] or blk[h, x, y]:
                         continue
                     m = best[h, px, py]
                     j = 0
@@ -232,19 +255,9 @@ def _viterbi(gain, mok, h_a, ax, ay, ex, ey, Lm, ox, oy, sx, sy, oh, close, free
                         j = 1
                     if m <= NEG / 2:
                         continue
-                    blocked = False
-                    for o in range(no):
-                        if ox[o, k] == x and oy[o, k] == y:
-                            blocked = True
-                            break
-                        rx, ry = px - sx[o, k], py - sy[o, k]
-                        if -2 <= rx <= 2 and -2 <= ry <= 2 and close[h, oh[o, k], rx + 2, ry + 2]:
-                            blocked = True
-                            break
-                    if blocked:
-                        continue
                     nb[h, x, y] = m + gain[x, y] if add else m
                     back[k, h, x, y] = j
+        _mark_blocked(blk, k, ox, oy, sx, sy, oh, close, False)
         best = nb
     return best, back
 

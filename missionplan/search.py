@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from .grid import Grid
-from .improve import _HEADING_LUT, _MOVES, NEG, _backtrack, _sweep_box
+from .improve import _HEADING_LUT, _MOVES, NEG, _backtrack, _mark_blocked, _sweep_box
 from .separation import CLOSE
 
 def _counts(grid: Grid, flat: list[np.ndarray]) -> np.ndarray:
@@ -78,28 +78,6 @@ def _look_values(grid: Grid, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 @njit(cache=True)
-def _mark_blocked(blk, k, ox, oy, sx, sy, oh, close, value):  # pragma: no cover
-    """Set ``blk[h, x, y]`` to ``value`` for the states (heading, cell) the move into which at move k is
-    forbidden by the other vehicles: their cells (Eq. 14) and moves closer than the separation rule."""
-    no = ox.shape[0]
-    _, wx, wy = blk.shape
-    for o in range(no):
-        cx, cy = ox[o, k], oy[o, k]
-        if 0 <= cx < wx and 0 <= cy < wy:
-            for h in range(8):
-                blk[h, cx, cy] = value
-        ho = oh[o, k]
-        for h in range(8):
-            dx, dy = _MOVES[h, 0], _MOVES[h, 1]
-            for rx in range(-2, 3):
-                for ry in range(-2, 3):
-                    if close[h, ho, rx + 2, ry + 2]:
-                        x, y = sx[o, k] + rx + dx, sy[o, k] + ry + dy
-                        if 0 <= x < wx and 0 <= y < wy:
-                            blk[h, x, y] = value
-
-
-@njit(cache=True)
 def _label_dp(val, rep, bit_of, W, mok, init, ax, ay, ex, ey, Lm, ox, oy, sx, sy, oh, close):  # pragma: no cover
     """Path-dependent Viterbi: one label (best partial path) per (heading, cell) state.
 
@@ -109,7 +87,7 @@ def _label_dp(val, rep, bit_of, W, mok, init, ax, ay, ex, ey, Lm, ox, oy, sx, sy
     set of remembered cells (``bit_of[c]`` >= 0, a bitset of ``W`` words) its partial path has looked
     at, and a look at a cell already in the set gains ``rep[c]`` instead of ``val[c]`` (Eq. 7: the
     second look is worth (1 - g) of the first). Others' cells and too-close moves are forbidden
-    (:func:`_mark_blocked`). Returns the scores (8, lx, ly) after the last move and the turn
+    (:func:`missionplan.improve._mark_blocked`). Returns the scores (8, lx, ly) after the last move and the turn
     (-1/0/+1) taken into each state at each move.
     """
     wx, wy = val.shape
