@@ -27,7 +27,7 @@ Baselines reuse these: a shortest transfer to an end point is
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numba import njit
@@ -344,6 +344,15 @@ class ReachTable:
     def min_dist(self, c) -> np.ndarray:
         """Least moves from cell(s) c whatever the current heading."""
         return self.dist_[:, np.asarray(c, dtype=np.int64)].min(axis=0)
+
+    def moves(self, h: int, c: int) -> int:
+        """Least moves from state (heading h, cell c); h < 0 (before the first move): any heading."""
+        return int(self.dist_[h, c]) if h >= 0 else int(self.dist_[:, c].min())
+
+    @cached_property
+    def target_idx(self) -> np.ndarray:
+        """Flat indices of the target cells."""
+        return np.flatnonzero(self.target)
 
     def feasible(self, k, h, c) -> np.ndarray:
         """Whether the target can be reached in exactly k moves from states (h, c) (broadcasting).

@@ -463,6 +463,12 @@ def guide_choice(fleet: Fleet, i: int, cand: np.ndarray, guide: ReachTable) -> i
     return int(cand[j])
 
 
+def target_max(fleet: Fleet, guide: ReachTable, weight: np.ndarray | None = None) -> float:
+    """Largest (weighted) remaining value on a guide table's target cells (kernels.masked_max): when it
+    is gone, the guide leads nowhere and is rebuilt."""
+    return K.masked_max(fleet.value, _NO_WEIGHT if weight is None else weight, weight is not None, guide.target_idx)
+
+
 def value_guide(fleet: Fleet, weight: np.ndarray | None = None, frac: float = 0.5) -> ReachTable | None:
     """Guide table towards the cells holding the most remaining value (for zero-gain horizons).
 

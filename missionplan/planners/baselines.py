@@ -33,8 +33,7 @@ from .. import looks
 from ..grid import Grid
 from ..motion import INF, ReachTable
 from ..plan import MOVES
-from .. import kernels as K
-from ..rhc import _NO_WEIGHT, GAIN_EPS, Fleet, guide_choice, rhc_choice, value_guide
+from ..rhc import GAIN_EPS, Fleet, guide_choice, rhc_choice, target_max, value_guide
 from . import PlannerOutput, register
 
 ZAMBONI_STUCK_MARGIN = 12
@@ -81,19 +80,11 @@ class RHCPlanner:
             if s > GAIN_EPS or not self.guide:
                 return h
             gd = guides.get(i)
-            if gd is None or _target_max(fl, gd) <= GAIN_EPS:
+            if gd is None or target_max(fl, gd) <= GAIN_EPS:
                 gd = guides[i] = value_guide(fl)
             return guide_choice(fl, i, cand, gd) if gd is not None else h
 
         return PlannerOutput(fleet.run(policy, progress))
-
-
-def _target_max(fleet: Fleet, guide: ReachTable, weight: np.ndarray | None = None) -> float:
-    """Largest (weighted) remaining value on a guide table's target cells (kernels.masked_max)."""
-    idx = getattr(guide, "_target_idx", None)
-    if idx is None:
-        idx = guide._target_idx = np.flatnonzero(guide.target)
-    return K.masked_max(fleet.value, _NO_WEIGHT if weight is None else weight, weight is not None, idx)
 
 
 def voronoi_labels(grid: Grid, starts: np.ndarray) -> np.ndarray:
@@ -126,7 +117,7 @@ class VoronoiRHCPlanner:
             if s > GAIN_EPS:
                 return h
             gd = guides.get(i)
-            if gd is None or _target_max(fl, gd, weights[i]) <= GAIN_EPS:
+            if gd is None or target_max(fl, gd, weights[i]) <= GAIN_EPS:
                 gd = guides[i] = value_guide(fl, weights[i])
             return guide_choice(fl, i, cand, gd) if gd is not None else h
 

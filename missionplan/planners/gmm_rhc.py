@@ -92,7 +92,7 @@ from ..decompose import GMMDecomposition
 from ..grid import Grid
 from ..motion import ReachTable
 from .. import kernels as K
-from ..rhc import _NO_WEIGHT, GAIN_EPS, Fleet, guide_choice, rhc_choice, value_guide
+from ..rhc import GAIN_EPS, Fleet, guide_choice, rhc_choice, target_max, value_guide
 from . import PlannerOutput, register
 
 COVER_TIME_FACTOR = 1.0
@@ -211,15 +211,6 @@ class GMMRHCPlanner:
                 return True
             return False
 
-        guide_idx: dict = {}                     # guide table id -> its target cells (flat indices)
-
-        def guide_max(gd, w) -> float:
-            """max of the (weighted) remaining value on the guide's targets (kernels.masked_max)."""
-            idx = guide_idx.get(id(gd))
-            if idx is None or idx[0] is not gd:
-                idx = guide_idx[id(gd)] = (gd, np.flatnonzero(gd.target))
-            return K.masked_max(fleet.value, w if w is not None else _NO_WEIGHT, w is not None, idx[1])
-
         def entry_table(k: int):
             """Transfer table to subregion k's cells worth a look, built on first use (kept: a UAV
             arriving where a teammate has been meanwhile starts its RHC there all the same)."""
@@ -232,7 +223,7 @@ class GMMRHCPlanner:
             if s > GAIN_EPS:
                 return h
             gd = guides.get("map")
-            if gd is None or guide_max(gd, None) <= GAIN_EPS:
+            if gd is None or target_max(fleet, gd) <= GAIN_EPS:
                 gd = guides["map"] = value_guide(fleet)
             return guide_choice(fleet, i, cand, gd) if gd is not None else h
 
@@ -240,9 +231,7 @@ class GMMRHCPlanner:
             """Least moves of UAV j to subregion k (0 once it has entered it)."""
             if queue[j] and queue[j][0] == k and entered[j] is not None:
                 return 0
-            tab = self.region_tables_[k]
-            c, h = int(fl.cell[j]), int(fl.head[j])
-            return int(tab.dist_[h, c]) if h >= 0 else int(tab.dist_[:, c].min())
+            return self.region_tables_[k].moves(int(fl.head[j]), int(fl.cell[j]))
 
         def adopt(fl: Fleet, i: int):
             """The undone subregion where UAV i adds most per step (patch_rate), or None."""
@@ -286,8 +275,7 @@ class GMMRHCPlanner:
             k = queue[i][0]
             if entered[i] is None:
                 gd = entry_table(k)
-                c, h = int(fl.cell[i]), int(fl.head[i])
-                if gd is None or (int(gd.dist_[h, c]) if h >= 0 else int(gd.dist_[:, c].min())) <= ENTRY_MOVES:
+                if gd is None or gd.moves(int(fl.head[i]), int(fl.cell[i])) <= ENTRY_MOVES:
                     entered[i] = fl.t
                 else:
                     return guide_choice(fl, i, cand, gd)
@@ -298,7 +286,7 @@ class GMMRHCPlanner:
             if s > GAIN_EPS:
                 return h
             gd = guides.get(k)
-            if gd is None or guide_max(gd, weights[k]) <= GAIN_EPS:
+            if gd is None or target_max(fleet, gd, weights[k]) <= GAIN_EPS:
                 gd = guides[k] = value_guide(fl, weights[k])
             if gd is None:
                 queue[i].pop(0)
