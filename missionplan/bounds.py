@@ -161,7 +161,6 @@ def certified_bound(grid: Grid, steps: int, vehicles=None) -> dict:
         e = tab.dist_.min(axis=0).astype(np.int64)
     if F > 1:
         fp = grid.footprints
-        rr = np.append(r, INF)
         cover_r = np.full(grid.n + 1, INF, dtype=np.int64)
         np.minimum.at(cover_r, fp.ravel(), np.repeat(r, F))
         r = cover_r[: grid.n]
@@ -169,7 +168,6 @@ def certified_bound(grid: Grid, steps: int, vehicles=None) -> dict:
             cover_e = np.full(grid.n + 1, INF, dtype=np.int64)
             np.minimum.at(cover_e, fp.ravel(), np.repeat(e, F))
             e = cover_e[: grid.n]
-        del rr
     k = CANDIDATE_FACTOR * T * cap
     cells, vals = _top_increments_single(grid, k)
     w_last = float(vals[-1]) if len(vals) else 0.0

@@ -414,7 +414,7 @@ def table_markdown(rows: Sequence[dict[str, Any]]) -> str:
         cell = {(r["method"], r[key]): r for r in part}
         t = part[0]["steps"]
         out.append(f"\nSweep over {label} at T={t}: efficiency (%), mean ± std\n")
-        out.append(f"| method | " + " | ".join(f"{label}={v:g}" for v in vals) + " |")
+        out.append("| method | " + " | ".join(f"{label}={v:g}" for v in vals) + " |")
         out.append("|---|" + "---:|" * len(vals))
         for m in sorted({r["method"] for r in part}, key=lambda m: (method_order(rows) + [m]).index(m)):
             out.append(f"| {m} | " + " | ".join(

@@ -465,7 +465,7 @@ def _at_progress(t: np.ndarray, xy: np.ndarray, tau: np.ndarray, marks: np.ndarr
     out = np.full((len(marks), 2), np.nan)
     if ok.sum() < 1:
         return out
-    tt, pp, xx = t[ok], np.maximum.accumulate(tau[ok]), xy[ok]
+    pp, xx = np.maximum.accumulate(tau[ok]), xy[ok]
     marks = np.asarray(marks, dtype=float) - PROGRESS_TOL_S
     k = np.searchsorted(pp, marks, side="left")
     hit = k < len(pp)

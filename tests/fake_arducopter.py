@@ -649,7 +649,7 @@ def main(argv=None) -> int:
     t_start = time.monotonic()
     wait_link = vehicle.links[0] if vehicle.links[0].wait else None
     if wait_link is not None:
-        log(f"Waiting for connection ....")
+        log("Waiting for connection ....")
     booted = wait_link is None
     if booted:
         vehicle.set_boot(time.monotonic())

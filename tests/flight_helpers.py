@@ -103,7 +103,7 @@ def write_small_mission_set(tmp_path, steps: int = 30, altitude_m: float = 30.0,
 
     scen, paths = small_scenario(steps, altitude_m, n_vehicles)
     np.save(tmp_path / "fly-test-map.npy", np.asarray(scen.target))
-    lines = [f'name = "fly-test"', "seed = 1", "[area]",
+    lines = ['name = "fly-test"', "seed = 1", "[area]",
              "origin = { lat = -35.363261, lon = 149.165230, alt_amsl_m = 584.0 }",
              "cell_size_m = 50.0", f"cells = {list(scen.area.cells)}", "[target]", 'map = "fly-test-map.npy"',
              "[sensor]", "detection_probability = 0.95", "fov_radius_m = 50.0", "[flight]",

@@ -10,7 +10,6 @@ import pytest
 
 from flight_helpers import fleet_for, small_case
 from missionplan.mission.build import MissionOptions
-from missionplan.mission.geodesy import LocalFrame
 from missionplan.replan import replan_remaining
 from missionplan.scenario import Building
 from sitl.fly import FlyOptions, fly_missions

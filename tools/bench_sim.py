@@ -119,8 +119,8 @@ def main(argv=None) -> int:
     ok = sum(1 for r in res if r and r[0] == 0 and r[1])
     ups = [r[2] for r in res if r]
     print(f"{args.vehicles} vehicles x {args.items} items, loss {args.loss:.0%} each way, speedup {args.speedup:g}")
-    print(f"| uploads verified | upload median / max | wall | fleet CPU | fleet msgs in / out | errors |")
-    print(f"|---|---|---|---|---|---|")
+    print("| uploads verified | upload median / max | wall | fleet CPU | fleet msgs in / out | errors |")
+    print("|---|---|---|---|---|---|")
     print(f"| {ok}/{len(res)} | {statistics.median(ups):.1f} s / {max(ups):.1f} s | {wall:.1f} s | "
           f"{cpu:.1f} s ({100 * cpu / wall:.0f} % of a core) | {rx} / {tx} | {errors} |")
     return 0 if ok == len(res) and errors == 0 else 1

@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
         md += [f"## {title}", "", table_markdown(rows)]
     srows = summarise(sweep.records_)
     rows_all += [dict(r, set="paper-scenario-2 sweeps") for r in srows]
-    md += [f"## Sensor sweeps on paper-scenario-2 (Fig. 8, 9)", "", table_markdown(srows)]
+    md += ["## Sensor sweeps on paper-scenario-2 (Fig. 8, 9)", "", table_markdown(srows)]
     compact = ["Efficiency (%) of the comparison study (`python tools/run_study.py`, "
                f"{len(recs)} runs in {t_main:.0f} s on {where}):", "",
                "paper-scenario-2 (cf. the paper's Table 2):", "",
