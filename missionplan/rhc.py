@@ -35,7 +35,7 @@ import numpy as np
 from . import kernels as K
 from .grid import Grid, Vehicle
 from .motion import INF, ReachTable, Viability, heading_sequences, next_headings
-from .plan import MOVES, heading_index
+from .plan import MOVES
 from .separation import MIN_SEPARATION_CELLS, closest_approach
 
 _NEXT = np.array([next_headings(h) for h in range(8)], dtype=np.int64)
@@ -80,7 +80,6 @@ class Fleet:
         self.fp = grid.footprints
         self.nofly = np.append(grid.nofly.ravel(), True)
         self.move_ok = grid.move_ok_flat
-        self._moves: list[tuple[int, int]] = []  # (from, to) cells of the moves already chosen at this step
         self._seq_cache: dict = {}
         gpos = grid.detect[grid.detect > 0]
         # one g_s on every cell that can be seen: (1-g)^k factors depend on the sequence shape only
@@ -165,31 +164,13 @@ class Fleet:
         """Decision order key of :meth:`step`: (slack, index)."""
         return self.slack(i), i
 
-    def candidates(self, i: int, taken: set[int]) -> tuple[np.ndarray, np.ndarray]:
-        """Admissible headings of vehicle i now and the cells they lead to (Eq. 14-17)."""
-        tk = np.fromiter(taken, dtype=np.int64, count=len(taken)) if taken else _NO_CELLS
-        self._sync_moves()
-        return self._candidates(i, tk, len(tk))
-
     def _candidates(self, i: int, taken: np.ndarray, n_taken: int) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`candidates` with the taken cells as an array (kernels.candidates)."""
+        """Admissible headings of vehicle i now and the cells they lead to (Eq. 14-17), given the
+        ``n_taken`` cells ``taken`` and the moves already chosen at this step (kernels.candidates)."""
         h0 = self.head[i]
         return K.candidates_compact(self._first[i] if h0 < 0 else _NEXT[h0], int(self.cell[i]), self.T - 1 - self.t,
                                     self._lx, self._ly, self.move_ok, *self._feas[i], taken, n_taken,
                                     self._mv_from, self._mv_head, self._n_mv)
-
-    def _sync_moves(self) -> None:
-        """Mirror ``_moves`` (from, to) into the kernel's move arrays (for callers that set it)."""
-        if len(self._moves) == self._n_mv:
-            return
-        nm = len(self._moves)
-        if nm > len(self._mv_from):
-            self._mv_from = np.zeros(nm, dtype=np.int64)
-            self._mv_head = np.zeros(nm, dtype=np.int64)
-        for j, (b0, b1) in enumerate(self._moves):
-            self._mv_from[j] = b0
-            self._mv_head[j] = int(heading_index(self.grid.unflat(b1) - self.grid.unflat(b0)))
-        self._n_mv = nm
 
     def _separated(self, c: int, c2: np.ndarray) -> np.ndarray:
         """Whether the moves c -> c2 keep MIN_SEPARATION_CELLS from every move already chosen at this
@@ -198,8 +179,10 @@ class Fleet:
         a0 = self.grid.unflat(c)
         a1 = self.grid.unflat(np.asarray(c2, dtype=np.int64))
         ok = np.ones(len(a1), dtype=bool)
-        for b0, b1 in self._moves:
-            ok &= closest_approach(a0, a1, self.grid.unflat(b0), self.grid.unflat(b1)) >= MIN_SEPARATION_CELLS - 1e-9
+        for j in range(self._n_mv):
+            b0 = self.grid.unflat(int(self._mv_from[j]))
+            b1 = b0 + MOVES[self._mv_head[j]]
+            ok &= closest_approach(a0, a1, b0, b1) >= MIN_SEPARATION_CELLS - 1e-9
         return ok
 
     # ------------------------------------------------------------------ stepping
@@ -210,7 +193,6 @@ class Fleet:
         taken = self._taken
         for attempt in range(nv + 1):
             order = base
-            self._moves = []
             self._n_mv = 0
             plan = []
             saved = self.value.copy() if attempt < nv else None
@@ -232,10 +214,8 @@ class Fleet:
                 self._mv_from[k] = c0
                 self._mv_head[k] = h
                 self._n_mv = k + 1
-                self._moves.append((c0, c))
                 plan.append((i, h, c))
                 self.look(c)
-            self._moves = []
             self._n_mv = 0
             if failed is None:
                 break

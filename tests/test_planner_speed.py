@@ -111,7 +111,7 @@ def test_fleet_kernels_match_numpy(fov, ends):
         nonlocal checked
         ok, c2 = fl._admissible(i, cand, int(fl.cell[i]), fl.remaining)
         assert ok.all()
-        if fl._moves:
+        if fl._n_mv:
             assert fl._separated(int(fl.cell[i]), c2).all()
         for w in (None, weight):
             for N in (1, 3, 4):
@@ -130,7 +130,7 @@ def test_fleet_kernels_match_numpy(fov, ends):
         allh = np.array(fl.vehicles[i].first_headings if h0 < 0 else [(h0 - 1) % 8, h0, (h0 + 1) % 8])
         ok, c2 = fl._admissible(i, allh, int(fl.cell[i]), fl.remaining)
         ok &= ~np.isin(c2, taken[:n_taken])
-        if fl._moves and ok.any():
+        if fl._n_mv and ok.any():
             ok &= fl._separated(int(fl.cell[i]), c2)
         assert np.array_equal(hs, allh[ok]) and np.array_equal(cs, c2[ok])
         return hs, cs
