@@ -307,6 +307,11 @@ class UploadEngine:
             return h, f"item {h} (or one up to {self.top}, sent unasked)"
         return h, f"item {h}"
 
+    def in_flight(self, seq: int) -> bool:
+        """Pipelining: item ``seq`` went out ahead of its request and this is its first request
+        (the vehicle takes it: not to be sent again)."""
+        return bool(self.pipeline) and seq > self.highest and self.sends[seq] > 0
+
     # -- events
     def start(self, now: float) -> list:
         """Begin: send MISSION_COUNT."""
@@ -329,7 +334,7 @@ class UploadEngine:
             self.phase = ITEMS
             self._last_req_at = now
         ahead = 0
-        in_flight = self.pipeline and seq > self.highest and self.sends[seq] > 0
+        in_flight = self.in_flight(seq)
         if seq > self.highest:
             if seq == self.highest + 1 and self.highest >= 0 and not self._stalled:
                 # request k -> (answer) -> request k+1 with no resend between: one clean turnaround,
@@ -870,7 +875,7 @@ class MissionClient:
             (the engine's :meth:`UploadEngine.on_request` is told it was answered); on a clean link
             the booking itself waits (:meth:`UploadEngine.can_defer`)."""
             if 0 <= seq < eng.n and eng.phase != DONE:
-                if eng.pipeline and seq > eng.highest and eng.sends[seq] > 0:
+                if eng.in_flight(seq):
                     return True  # sent ahead and in flight: the vehicle takes it (the engine books it)
                 # (queued before the send: the vehicle is still busy with its own request then, while
                 # any work after the send competes with its handling of the item)
