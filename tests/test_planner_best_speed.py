@@ -16,7 +16,7 @@ from missionplan.separation import CLOSE, MIN_SEPARATION_CELLS, closest_approach
 from missionplan.looks import payoff_of_paths
 from missionplan.plan import MOVES
 from missionplan.planners import make_plan
-from missionplan.planners.best import BestPlanner, _SharedPlanner
+from missionplan.planners.best import BestPlanner
 from missionplan.planners.gmm_rhc import GMMRHCPlanner
 
 
@@ -84,8 +84,8 @@ def test_shared_setup_gives_gmm_rhc_plans():
     for kw in ({}, {"threshold": 2.0}, {"horizon": 5}):
         a = GMMRHCPlanner.from_config(sc.planner, **kw).plan(grid, grid.vehicles, 80, np.random.default_rng(3),
                                                              decomposition=dec)
-        b = _SharedPlanner.from_config(sc.planner, shared, **kw).plan(grid, grid.vehicles, 80,
-                                                                      np.random.default_rng(3), decomposition=dec)
+        b = GMMRHCPlanner.from_config(sc.planner, shared=shared, **kw).plan(grid, grid.vehicles, 80,
+                                                                            np.random.default_rng(3), decomposition=dec)
         for pa, pb in zip(a.paths, b.paths):
             np.testing.assert_array_equal(pa, pb)
 

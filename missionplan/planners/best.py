@@ -39,7 +39,7 @@ Pipeline (each step kept because it paid on the benchmark, see
    the label DP, twice where it does not run (looks wider than one cell, or
    more than LABEL_MAX_WORK).
 
-Speed: the variants share their set-up (:class:`_SharedPlanner`: priorities,
+Speed: the variants share their set-up (``GMMRHCPlanner(shared=...)``: priorities,
 transfer tables and matrices, allocation, end/viability tables are built once
 per decomposition) and the DP is a numba kernel over the cells within reach
 of both window ends; both leave the plans unchanged (checked plan for plan).
@@ -85,12 +85,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..allocate import Allocator, prioritise, transfer_matrices
-from ..decompose import GMMDecomposition
 from ..improve import SegmentImprover
 from ..looks import payoff_of_paths
-from ..motion import ReachTable
-from ..rhc import Fleet
 from ..search import LabelDescent, label_construct
 from . import PlannerOutput, register
 from .gmm_rhc import GMMRHCPlanner
@@ -158,60 +154,6 @@ def _construct_order(name: str, nv: int) -> list[int] | None:
     return order[::-1] if name.startswith("revrot") else order
 
 
-class _SharedPlanner(GMMRHCPlanner):
-    """GMM-RHC whose set-up (Sect. 3.2-3.3) is shared between the variants of one ``best`` run.
-
-    :meth:`prepare` computes exactly what :meth:`GMMRHCPlanner.prepare` does,
-    but keeps the priorities, subregion transfer tables, transfer matrices,
-    allocations and the Fleet's end/viability tables in ``shared`` (keyed by
-    the decomposition), so variants that differ only in their RHC policy
-    build them once: same plans, less time.
-    """
-
-    def __init__(self, shared: dict, **kw):
-        super().__init__(**kw)
-        self.shared = shared
-
-    @classmethod
-    def from_config(cls, config, shared=None, **kw) -> "_SharedPlanner":
-        """Parameters of a scenario's ``[planner]`` table, sharing ``shared``."""
-        params = dict(horizon=config.horizon, max_components=config.max_components, samples=config.samples,
-                      weights=config.weights, dilation=config.dilation)
-        params.update(kw)
-        return cls({} if shared is None else shared, **params)
-
-    def prepare(self, grid, vehicles, steps, rng, decomposition=None) -> Fleet:
-        """:meth:`GMMRHCPlanner.prepare` with the shared tables (class docstring)."""
-        sh = self.shared
-        dec = decomposition if decomposition is not None else GMMDecomposition(
-            self.max_components, self.samples, dilation=self.dilation, weighted=self.weighted_gmm).fit(grid, rng)
-        key = id(dec)
-        sh.setdefault("keep", []).append(dec)          # ids stay unique while the cache lives
-        if ("pri", key) not in sh:
-            pri = prioritise(grid, dec.subregions_)
-            sh["pri", key] = (pri, [ReachTable(grid, m) for m in pri.cells])
-        pri, tables = sh["pri", key]
-        if "fleet" in sh:
-            ends, via = sh["fleet"]
-            fleet = Fleet(grid, vehicles, steps, end_tables=ends, viability=via, rng=rng)
-        else:
-            fleet = Fleet(grid, vehicles, steps, rng=rng)
-            sh["fleet"] = (dict(fleet.end_tables), fleet.viability)
-        if ("mats", key) not in sh:
-            sh["mats", key] = transfer_matrices(grid, vehicles, tables, pri.cells, fleet.end_tables)
-        mats = sh["mats", key]
-        akey = ("alloc", key, self.allocation_objective, tuple(self.weights))
-        if akey not in sh:
-            if self.allocation_objective == "detect-time":
-                sh[akey] = Allocator(self.weights, detect_weights=pri.R, horizon=steps).fit(*mats, pri.L)
-            else:
-                sh[akey] = Allocator(self.weights).fit(*mats, pri.L)
-        allocator = sh[akey]
-        alloc = allocator.ranked_[min(self.allocation_rank, len(allocator.ranked_) - 1)]
-        self.decomposition_, self.priority_, self.allocation_, self.region_tables_ = dec, pri, alloc, tables
-        return fleet
-
-
 class BestPlanner:
     """Restarted, threshold-aware GMM-RHC plus DP improvement (module docstring).
 
@@ -263,7 +205,7 @@ class BestPlanner:
         fitted: dict = {}                          # one decomposition per GMM setting, shared
         shared: dict = {}                          # set-up tables shared by the variants
         for j, kw in enumerate(variants):
-            planner = _SharedPlanner.from_config(self.config, shared, **kw)
+            planner = GMMRHCPlanner.from_config(self.config, shared=shared, **kw)
             # variant 0 is GMM-RHC itself, drawn from the same generator: best >= gmm-rhc
             r = rng if j == 0 else np.random.default_rng(int(rng.integers(2 ** 31 - 1)))
             dec_key = bool(kw.get("weighted_gmm", False))

@@ -110,7 +110,10 @@ class GMMRHCPlanner:
     """The GMM-RHC planner (Sect. 3). Parameters from ``PlannerConfig``; after :meth:`plan`:
     ``decomposition_``, ``priority_``, ``allocation_``, ``region_tables_``.
 
-    ``weighted_gmm`` (fit p*g on cells instead of sampled p) is off for the
+    ``shared``: a dict in which :meth:`prepare` keeps its set-up (priorities, subregion tables,
+    transfer matrices, allocations, the Fleet's end and viability tables), keyed by the
+    decomposition, for planners that differ only in their RHC policy (``best``'s variants): the
+    same plans, built once. ``weighted_gmm`` (fit p*g on cells instead of sampled p) is off for the
     paper's method; the ``best`` planner may switch it on. ``threshold``: tau_T in units of
     the ideal plan's smallest look (None: tau = 0, every cell worth a look); ``done_fraction``:
     a subregion is done when its excess over tau_T drops to this fraction of the initial one
@@ -123,7 +126,7 @@ class GMMRHCPlanner:
                  cover_time_factor: float = COVER_TIME_FACTOR, threshold: float | None = DONE_THRESHOLD,
                  order: str = "priority", allocation_rank: int = 0, region_gain_only: bool = False,
                  allocation_objective: str = "EA", outside_weight: float | None = None,
-                 stay_in_region: bool = False):
+                 stay_in_region: bool = False, shared: dict | None = None):
         self.horizon = int(horizon)
         self.max_components = int(max_components)
         self.samples = int(samples)
@@ -140,6 +143,7 @@ class GMMRHCPlanner:
         self.stay_in_region = bool(stay_in_region)
         # weight of increments outside the current subregion in its RHC (1: all looks, 0: region only)
         self.outside_weight = (0.0 if region_gain_only else 1.0) if outside_weight is None else float(outside_weight)
+        self.shared = shared
 
     @classmethod
     def from_config(cls, config, **kw) -> "GMMRHCPlanner":
@@ -164,16 +168,29 @@ class GMMRHCPlanner:
     def prepare(self, grid: Grid, vehicles, steps: int, rng: np.random.Generator, decomposition=None) -> Fleet:
         """Sect. 3.2-3.3: decomposition (or a given fitted one), priorities, tables, allocation
         (the ``allocation_rank``-th best by EA, 0 = the paper's); returns the Fleet."""
+        sh = self.shared if self.shared is not None else {}
         dec = decomposition if decomposition is not None else GMMDecomposition(
             self.max_components, self.samples, dilation=self.dilation, weighted=self.weighted_gmm).fit(grid, rng)
-        pri = prioritise(grid, dec.subregions_)
-        tables = [ReachTable(grid, m) for m in pri.cells]
-        fleet = Fleet(grid, vehicles, steps, rng=rng)
-        mats = transfer_matrices(grid, vehicles, tables, pri.cells, fleet.end_tables)
-        if self.allocation_objective == "detect-time":       # not the paper (a best variant)
-            allocator = Allocator(self.weights, detect_weights=pri.R, horizon=steps).fit(*mats, pri.L)
-        else:
-            allocator = Allocator(self.weights).fit(*mats, pri.L)
+        key = id(dec)
+        if self.shared is not None:
+            sh.setdefault("keep", []).append(dec)          # ids stay unique while the cache lives
+        if ("pri", key) not in sh:
+            pri = prioritise(grid, dec.subregions_)
+            sh["pri", key] = (pri, [ReachTable(grid, m) for m in pri.cells])
+        pri, tables = sh["pri", key]
+        ends, via = sh.get("fleet", (None, None))
+        fleet = Fleet(grid, vehicles, steps, end_tables=ends, viability=via, rng=rng)
+        sh.setdefault("fleet", (dict(fleet.end_tables), fleet.viability))
+        if ("mats", key) not in sh:
+            sh["mats", key] = transfer_matrices(grid, vehicles, tables, pri.cells, fleet.end_tables)
+        mats = sh["mats", key]
+        akey = ("alloc", key, self.allocation_objective, tuple(self.weights))
+        if akey not in sh:
+            if self.allocation_objective == "detect-time":       # not the paper (a best variant)
+                sh[akey] = Allocator(self.weights, detect_weights=pri.R, horizon=steps).fit(*mats, pri.L)
+            else:
+                sh[akey] = Allocator(self.weights).fit(*mats, pri.L)
+        allocator = sh[akey]
         alloc = allocator.ranked_[min(self.allocation_rank, len(allocator.ranked_) - 1)]
         self.decomposition_, self.priority_, self.allocation_, self.region_tables_ = dec, pri, alloc, tables
         return fleet
