@@ -1,6 +1,6 @@
 """``python -m missionplan``: the same as the ``missionplan`` console script."""
 
-from .cli import main
+from missionplan.cli.main import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -1,4 +1,7 @@
-"""sitl: everything that speaks MAVLink (uploader, monitor, simulated autopilot, ArduPilot SITL bridge).
+"""sitl: everything that speaks MAVLink.
 
-Knows the planner only through its plan and mission data types.
+Sub-packages, bottom to top: :mod:`sitl.mavlink` (protocol table, items, links, signing),
+:mod:`sitl.vehicle` (the simulated autopilot), :mod:`sitl.gcs` (the ground-station client) and
+:mod:`sitl.launch` (ArduPilot SITL, the lossy relay). The ground side knows the planner only
+through the plan and mission data types.
 """

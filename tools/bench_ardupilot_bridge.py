@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """ArduPilot SITL bridge benchmark (issue 7.2): time to ready, readiness overhead, tear-down.
 
-Against ``tests/fake_arducopter.py`` by default (its boot stages are set by
+Against ``tests/helpers/fake_arducopter.py`` by default (its boot stages are set by
 ``--storage`` and ``--ekf`` in sim seconds, see the notes' "Running SITL"), or
 real SITL with ``--ardupilot PATH --defaults PARM``. Prints a Markdown table
 per fleet size: wall time from launch to TCP connect, first HEARTBEAT,
@@ -42,7 +42,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sitl import ardupilot as ap  # noqa: E402
+from sitl.launch import ardupilot_sitl as ap  # noqa: E402
 
 FAKE = ROOT / "tests" / "fake_arducopter.py"
 
@@ -67,8 +67,8 @@ def bench_upload(binary, defaults, sizes, speedup, repeat, timeout):
     sys.path.insert(0, str(ROOT / "tools"))
     from upload_peers import MavsdkGround, close_cache, upload_mavproxy_style, upload_missionplan, waypoint_mission
 
-    from sitl.link import Link
-    from sitl.transfer import MissionClient, compare_items
+    from sitl.mavlink.link import Link
+    from sitl.gcs.transfer import MissionClient, compare_items
 
     home = (1, -35.363261, 149.165230, 584.0, 0.0)
     s = ap.ArduPilotSITL(binary, defaults, [home], speedup=speedup, first_instance="auto")

@@ -48,9 +48,9 @@ sys.path.insert(0, str(ROOT))
 
 from upload_peers import waypoint_mission  # noqa: E402
 
-from sitl.link import Link, LinkError  # noqa: E402
-from sitl.relay import Impairment, UdpRelay  # noqa: E402
-from sitl.transfer import NO_PROGRESS_TIMEOUT_S, MissionClient, TransferError, compare_items  # noqa: E402
+from sitl.mavlink.link import Link, LinkError  # noqa: E402
+from sitl.launch.relay import Impairment, UdpRelay  # noqa: E402
+from sitl.gcs.transfer import NO_PROGRESS_TIMEOUT_S, MissionClient, TransferError, compare_items  # noqa: E402
 from sitl.vehicle import SimFleet, VehicleConfig  # noqa: E402
 
 N_ITEMS = 201  # issue 11's case: home + take-off + 198 + RTL
@@ -346,7 +346,7 @@ def _cli(*argv: str) -> None:
     import contextlib
     import io
 
-    from missionplan.cli import main as cli_main
+    from missionplan.cli.main import main as cli_main
 
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         rc = cli_main([str(a) for a in argv])
@@ -362,8 +362,8 @@ def _scenario(tmp: Path) -> Path:
 
 def _dir_state(d: Path, sets: dict) -> tuple[str | None, str]:
     """Which complete mission set ``d`` is ('old'/'new'), or None with what is wrong."""
-    from missionplan.errors import InputError
-    from missionplan.mission.missionset import load_mission_set
+    from missionplan.core.errors import InputError
+    from missionplan.export.missionset import load_mission_set
 
     try:
         ms = load_mission_set(d)
@@ -428,8 +428,8 @@ def kind_writes(runs: int, seed: int, tmp: Path, what: str, first_write_only: bo
     """SIGINT/SIGKILL a ``missionplan export`` or ``missionplan plan`` at a random moment; then parse the files.
 
     ``first_write_only``: every run is interrupted just after its first change on disk (no calibration)."""
-    from missionplan.mission.missionset import load_mission_set
-    from missionplan.plan import Plan
+    from missionplan.export.missionset import load_mission_set
+    from missionplan.core.plan import Plan
 
     scen = _scenario(tmp)
     mp = [sys.executable, "-m", "missionplan"]
@@ -494,8 +494,8 @@ def kind_upload_interrupted(runs: int, seed: int, tmp: Path, how: str = "int", a
     """Interrupt a ``missionplan upload`` subprocess while the vehicle is receiving (``how``: 'int' one SIGINT,
     'int2' two SIGINTs 50 ms apart (an impatient Ctrl-C Ctrl-C), 'kill' SIGKILL); then: does the vehicle hold
     the old or the new mission, or did the command say what it holds?"""
-    from missionplan.mission.items import MISSION_TYPE_FENCE, MISSION_TYPE_MISSION
-    from missionplan.mission.missionset import load_mission_set
+    from sitl.mavlink.protocol import MISSION_TYPE_FENCE, MISSION_TYPE_MISSION
+    from missionplan.export.missionset import load_mission_set
 
     scen = _scenario(tmp)
     _cli("plan", scen, "-o", tmp / "plan.json", "--method", "gmm-rhc", "-q")
@@ -554,8 +554,8 @@ def kind_fly(runs: int, seed: int) -> tuple[list[Run], dict]:
     sys.path.insert(0, str(ROOT / "tests"))
     from flight_helpers import fleet_for, small_case
 
-    from missionplan.mission.build import MissionOptions
-    from sitl.fly import FlyOptions, fly_missions
+    from missionplan.export.build import MissionOptions
+    from missionplan.flight.fly import FlyOptions, fly_missions
 
     scen, plan, ms = small_case(n_vehicles=3, steps=50)
     out, payoffs = [], {"with": [], "without": [], "planned_with": [], "planned_without": []}

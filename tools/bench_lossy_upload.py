@@ -2,7 +2,7 @@
 
 Setup: ``missionplan sim --ardupilot-like`` in its own process (ArduPilot's
 1 s re-request and 8 s cancel, non-atomic uploads), one
-:class:`sitl.relay.UdpRelay` per vehicle in another process (loss per
+:class:`sitl.launch.relay.UdpRelay` per vehicle in another process (loss per
 datagram, the same both ways; optionally duplication and jitter), 201 items
 (home + take-off + waypoints + RTL), ``--attempts`` attempts per case, each
 limited to ``--limit`` seconds. Success = the client reports success AND a
@@ -33,8 +33,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from upload_peers import (MavsdkGround, clean_download, free_port_block, relay_process, sim_process,  # noqa: E402
                           upload_request_answering, waypoint_mission)
 
-from sitl.link import Link  # noqa: E402
-from sitl.transfer import MissionClient, TransferError, compare_items  # noqa: E402
+from sitl.mavlink.link import Link  # noqa: E402
+from sitl.gcs.transfer import MissionClient, TransferError, compare_items  # noqa: E402
 
 CASES = {"10": ("10 %", 0.1, 0.0, 0.0), "20": ("20 %", 0.2, 0.0, 0.0), "30": ("30 %", 0.3, 0.0, 0.0),
          "30dj": ("30 % + 10 % dup + 20 ms jitter", 0.3, 0.1, 20.0)}

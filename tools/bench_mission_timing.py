@@ -4,7 +4,7 @@
 1. Fits the per-leg time loss of the recorded ArduCopter SITL flights
    (shared/data/arducopter-grid-flight: mission-v1.waypoints flown with
    default and tuned navigation parameters) by leg class, the data behind
-   ``missionplan.mission.timing.ARDUCOPTER_TUNED``.
+   ``missionplan.export.timing.ARDUCOPTER_TUNED``.
 2. For a plan of a paper scenario, exports the mission variants (per-step,
    per-step + corner compensation, arrival, arrival + compensation) and
    prints item counts, the predicted lateness under the fitted corner model
@@ -31,13 +31,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from missionplan.mission import timing as tm  # noqa: E402
-from missionplan.mission.build import MissionBuilder, MissionOptions  # noqa: E402
-from missionplan.mission.formats import read_wpl  # noqa: E402
-from missionplan.mission.geodesy import GEOD  # noqa: E402
-from missionplan.mission.items import CMD_DO_CHANGE_SPEED, CMD_NAV_WAYPOINT  # noqa: E402
-from missionplan.planners import make_plan  # noqa: E402
-from missionplan.scenario import load_scenario  # noqa: E402
+from missionplan.export import timing as tm  # noqa: E402
+from missionplan.export.build import MissionBuilder, MissionOptions  # noqa: E402
+from missionplan.export.formats import read_wpl  # noqa: E402
+from missionplan.world.geodesy import GEOD  # noqa: E402
+from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_WAYPOINT  # noqa: E402
+from missionplan.planning.make import make_plan  # noqa: E402
+from missionplan.core.scenario import load_scenario  # noqa: E402
 
 DATA = Path("/work/shared/data/arducopter-grid-flight")
 if not DATA.is_dir():

@@ -35,9 +35,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from missionplan.grid import Grid  # noqa: E402
-from missionplan.planners import available_methods, make_plan  # noqa: E402
-from missionplan.scenario import load_scenario  # noqa: E402
+from missionplan.world.grid import Grid  # noqa: E402
+from missionplan.planning.make import available_methods, make_plan  # noqa: E402
+from missionplan.core.scenario import load_scenario  # noqa: E402
 
 PAPER_TABLE2 = {100: 68.5, 300: 85.5, 500: 88.8, 700: 94.4}
 """GMM-RHC efficiency (%) of the paper's Table 2."""
@@ -90,7 +90,7 @@ def table_generated(label, scenarios, methods, steps):
 
 
 def table_scaling(methods, configs):
-    from missionplan.generate import generate_scenario
+    from missionplan.study.generate import generate_scenario
 
     print("\n## Scaling (wall and CPU seconds of make_plan incl. bound; peak RSS of the process so far)\n")
     print("| method | cells | UAVs | T | wall s | CPU s | peak RSS MiB | efficiency % | gap to bound % |")
@@ -117,9 +117,9 @@ STAGES = (
 
 
 def table_stages(n_maps, steps):
-    from missionplan.generate import generate_scenario
-    from missionplan.looks import ideal_payoff, payoff_of_paths
-    from missionplan.planners.best import WINDOWS, BestPlanner
+    from missionplan.study.generate import generate_scenario
+    from missionplan.objective.payoff_model import ideal_payoff, payoff_of_paths
+    from missionplan.planning.methods.best import WINDOWS, BestPlanner
 
     print(f"\n## What each step of best gains: {n_maps} random maps (mean efficiency %, mean runtime s)\n")
     print("| steps | " + " | ".join(f"T={T}" for T in steps) + " | mean |")
@@ -174,7 +174,7 @@ def main(argv=None) -> int:
         return 0
     if not args.no_examples:
         table_scenarios(sorted((ROOT / "missions").glob("*.toml")), methods, steps)
-    from missionplan.generate import generate_scenario
+    from missionplan.study.generate import generate_scenario
 
     if args.random:
         table_generated("random maps", [generate_scenario(s) for s in range(1, args.random + 1)], methods, steps)

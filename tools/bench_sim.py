@@ -4,7 +4,7 @@
     python tools/bench_sim.py --flight [--vehicles 1,3,10]
 
 One SimFleet hosts all vehicles (one thread); one simple retrying client per
-vehicle (tests/sim_client.py, threads in a second process) uploads ``--items``
+vehicle (tests/helpers/sim_client.py, threads in a second process) uploads ``--items``
 items with ``--loss`` applied per datagram both ways on the vehicle side, then
 downloads and compares. Prints per-upload times, successes, and the CPU the
 fleet process used (its loop thread is what scales with the vehicles).
@@ -58,7 +58,7 @@ def _clients(ports, items_n, out, timeout):
 
 def flight_bench(counts) -> int:
     """Physics throughput: N vehicles fly the recorded 422-item grid mission in one fleet, as fast as it goes."""
-    from missionplan.mission.formats.wpl import read_wpl
+    from missionplan.export.formats.wpl import read_wpl
     from sitl.vehicle import SimFleet, VehicleConfig
 
     items = read_wpl(ROOT / "tests" / "data" / "grid-flight-mission-v1.waypoints")

@@ -28,8 +28,8 @@ sys.path.insert(0, str(ROOT))
 
 
 def main(argv: list[str] | None = None) -> int:
-    from missionplan.mission.missionset import load_mission_set
-    from sitl.fly import FlyOptions, fly_mission_set
+    from missionplan.export.missionset import load_mission_set
+    from missionplan.flight.fly import FlyOptions, fly_mission_set
     from sitl.vehicle import SimFleet, VehicleConfig
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -53,7 +53,7 @@ def simulate(flight: dict, items) -> dict:
 
 
 def main() -> int:
-    from missionplan.mission.formats.wpl import read_wpl
+    from missionplan.export.formats.wpl import read_wpl
 
     ref = load_reference()
     items = read_wpl(DATA / ref["mission"])

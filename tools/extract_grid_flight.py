@@ -125,7 +125,7 @@ def main(argv=None) -> int:
     ap.add_argument("data", nargs="?", default=str(ROOT.parent / "shared" / "data" / "arducopter-grid-flight"))
     ap.add_argument("--out", default=str(ROOT / "tests" / "data" / "grid_flight_reference.json"))
     args = ap.parse_args(argv)
-    from missionplan.fileio import atomic_write_json
+    from missionplan.core.fileio import atomic_write_json
 
     data = Path(args.data)
     rows = read_wpl(data / "mission-v1.waypoints")

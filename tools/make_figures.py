@@ -15,11 +15,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from missionplan.demo import DemoOptions, run_demo  # noqa: E402
-from missionplan.grid import Grid  # noqa: E402
-from missionplan.planners import make_plan  # noqa: E402
-from missionplan.plots import plot_plan  # noqa: E402
-from missionplan.scenario import load_scenario  # noqa: E402
+from missionplan.flight.demo import DemoOptions, run_demo  # noqa: E402
+from missionplan.world.grid import Grid  # noqa: E402
+from missionplan.planning.make import make_plan  # noqa: E402
+from missionplan.planning.figure import plot_plan  # noqa: E402
+from missionplan.core.scenario import load_scenario  # noqa: E402
 
 SCENARIO = ROOT / "missions" / "paper-scenario-1.toml"
 DOCS = ROOT / "docs"

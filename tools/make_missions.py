@@ -8,7 +8,7 @@ plan it with the scenario's method (GMM-RHC) and seed, then export
 - ``missions/<name>/``          per-step timing (the default export), and
 - ``missions/<name>-arrival/``  arrival timing (one speed per vehicle, about half the items),
 
-each a mission set directory (missionplan.mission.missionset). Prints one
+each a mission set directory (missionplan.export.missionset). Prints one
 table row per vehicle: mission items (home included), legs, speed changes,
 fence/rally items, predicted arrival after MISSION_START, and the arrival
 spread per set. Usage::
@@ -27,10 +27,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from missionplan.mission.build import DEFAULT_MAX_ITEMS, MissionOptions  # noqa: E402
-from missionplan.mission.missionset import export_mission_set  # noqa: E402
-from missionplan.planners import make_plan  # noqa: E402
-from missionplan.scenario import load_scenario  # noqa: E402
+from missionplan.export.build import DEFAULT_MAX_ITEMS, MissionOptions  # noqa: E402
+from missionplan.export.missionset import export_mission_set  # noqa: E402
+from missionplan.planning.make import make_plan  # noqa: E402
+from missionplan.core.scenario import load_scenario  # noqa: E402
 
 TIMINGS = {"": "per-step", "-arrival": "arrival"}
 

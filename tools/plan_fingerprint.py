@@ -36,10 +36,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from missionplan.generate import generate_scenario  # noqa: E402
-from missionplan.grid import Grid  # noqa: E402
-from missionplan.planners import make_plan  # noqa: E402
-from missionplan.scenario import load_scenario  # noqa: E402
+from missionplan.study.generate import generate_scenario  # noqa: E402
+from missionplan.world.grid import Grid  # noqa: E402
+from missionplan.planning.make import make_plan  # noqa: E402
+from missionplan.core.scenario import load_scenario  # noqa: E402
 
 METHODS = ("gmm-rhc", "rhc", "voronoi-rhc", "hill-climbing")
 STEPS = (100, 300, 500)
@@ -80,7 +80,7 @@ def fingerprints(quick: bool = False, bound: bool = False, methods=METHODS, step
                 plan = make_plan(sc, method=m, steps=T, grid=grid, bound=False)
                 out[f"{label}/{m}/{T}"] = path_hash([vp.cells for vp in plan.vehicles])
             if bound:
-                from missionplan.bounds import certified_bound
+                from missionplan.objective.bounds import certified_bound
 
                 b = certified_bound(grid, T)
                 out[f"{label}/bound/{T}"] = hashlib.sha256(repr(sorted(b.items())).encode()).hexdigest()[:16]

@@ -42,15 +42,15 @@ def profile(cells: int, nv: int, T: int, repeat: int) -> dict:
     import numpy as np
     from threadpoolctl import threadpool_limits
 
-    from missionplan.allocate import Allocator, prioritise, transfer_matrices
-    from missionplan.bounds import certified_bound
-    from missionplan.decompose import GMMDecomposition
-    from missionplan.generate import generate_scenario
-    from missionplan.grid import Grid
-    from missionplan.motion import ReachTable
-    from missionplan.planners import make_plan
-    from missionplan.planners.gmm_rhc import GMMRHCPlanner
-    from missionplan.rhc import Fleet
+    from missionplan.planning.stages.allocate import Allocator, prioritise, transfer_matrices
+    from missionplan.objective.bounds import certified_bound
+    from missionplan.planning.stages.decompose import GMMDecomposition
+    from missionplan.study.generate import generate_scenario
+    from missionplan.world.grid import Grid
+    from missionplan.world.reach import ReachTable
+    from missionplan.planning.make import make_plan
+    from missionplan.planning.methods.gmm_rhc import GMMRHCPlanner
+    from missionplan.planning.engine.fleet import Fleet
 
     sc = generate_scenario(7, cells=cells, vehicles=nv, steps=T)
     out = {}

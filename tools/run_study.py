@@ -23,12 +23,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from missionplan import study_plots  # noqa: E402
-from missionplan.fileio import atomic_savefig, atomic_write_text  # noqa: E402
-from missionplan.generate import generate_scenario  # noqa: E402
-from missionplan.scenario import load_scenario  # noqa: E402
-from missionplan.study import (SWEEP_BASE, Study, efficiency_table, records_csv, summarise,  # noqa: E402
-                               table_csv, table_markdown)
+from missionplan.study import figures  # noqa: E402
+from missionplan.core.fileio import atomic_savefig, atomic_write_text  # noqa: E402
+from missionplan.study.generate import generate_scenario  # noqa: E402
+from missionplan.core.scenario import load_scenario  # noqa: E402
+from missionplan.study.compare import Study
+from missionplan.study.records import SWEEP_BASE, efficiency_table, records_csv, summarise, table_csv, table_markdown
 
 METHODS = ("gmm-rhc", "rhc", "voronoi-rhc", "hill-climbing", "zamboni", "random", "ideal")
 """The paper's six methods and the ideal bound; ``best`` (missionplan's improved planner, not a
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "missions" / "study")
     ap.add_argument("--random", type=int, default=20, help="number of random scenarios (default 20)")
     ap.add_argument("--steps", default="100,300,500,700")
-    from missionplan.planners import available_methods
+    from missionplan.planning.make import available_methods
 
     default = METHODS + (("best",) if "best" in available_methods() else ())
     ap.add_argument("--methods", default=",".join(default))
@@ -102,15 +102,15 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_text(out / "table.csv", table_csv(rows_all, extra_fields=("set",)))
     atomic_write_text(out / "records.csv", records_csv(recs + sweep.records_))
     t_max = max(steps)
-    atomic_savefig(study_plots.payoff_versus_time(recs, t_max, scenario=paper2.name), out / "fig11-paper-scenario-2.png",
+    atomic_savefig(figures.payoff_versus_time(recs, t_max, scenario=paper2.name), out / "fig11-paper-scenario-2.png",
                    dpi=110)
     rand = sets[f"{len(randoms)} random"]
     if rand:
-        atomic_savefig(study_plots.payoff_versus_time(rand, t_max), out / "fig11-random.png", dpi=110)
-        atomic_savefig(study_plots.efficiency_per_test([r for r in rand if r.sweep == SWEEP_BASE]),
+        atomic_savefig(figures.payoff_versus_time(rand, t_max), out / "fig11-random.png", dpi=110)
+        atomic_savefig(figures.efficiency_per_test([r for r in rand if r.sweep == SWEEP_BASE]),
                        out / "fig12.png", dpi=110)
-    atomic_savefig(study_plots.sensor_sweep(sweep.records_, "gs"), out / "fig8.png", dpi=110)
-    atomic_savefig(study_plots.sensor_sweep(sweep.records_, "fov"), out / "fig9.png", dpi=110)
+    atomic_savefig(figures.sensor_sweep(sweep.records_, "gs"), out / "fig8.png", dpi=110)
+    atomic_savefig(figures.sensor_sweep(sweep.records_, "fov"), out / "fig9.png", dpi=110)
     print(text)
     failed = main_study.failed_ + sweep.failed_
     for r in failed[:10]:

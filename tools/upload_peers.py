@@ -1,10 +1,10 @@
 """The peers missionplan's uploader is measured against (tools/bench_upload.py, tools/bench_lossy_upload.py).
 
 Each ``upload_*(url, items, timeout_s) -> (ok, seconds, note)`` uploads one
-mission (tuple of :class:`missionplan.mission.items.MissionItem`, seq 0 home)
+mission (tuple of :class:`sitl.mavlink.protocol.MissionItem`, seq 0 home)
 and times MISSION_COUNT -> final MISSION_ACK:
 
-- ``upload_missionplan``: :class:`sitl.transfer.MissionClient` (no verify: the
+- ``upload_missionplan``: :class:`sitl.gcs.transfer.MissionClient` (no verify: the
   benchmark checks the vehicle's stored mission itself).
 - ``upload_mavsdk``: MAVSDK 4 ``MissionRaw.upload_mission`` (C++ library via ctypes).
 - ``upload_mavproxy_style``: pymavlink ``mavwp.MAVWPLoader`` + a
@@ -28,7 +28,7 @@ import time
 if "pymavlink.mavutil" not in sys.modules:
     os.environ.setdefault("MAVLINK20", "1")
 
-from missionplan.mission.items import MissionItem  # noqa: E402
+from sitl.mavlink.protocol import MissionItem  # noqa: E402
 
 
 def _wait_heartbeat(conn, timeout_s):
@@ -46,8 +46,8 @@ def upload_missionplan(url: str, items, timeout_s: float = 60.0, client_cache: d
                        pipeline: bool = False):
     """missionplan's MissionClient (one Link per URL, reused through ``client_cache``; ``pipeline``:
     items ahead of the requests to an ArduPilot vehicle, ``upload --pipeline``)."""
-    from sitl.link import Link
-    from sitl.transfer import MissionClient, TransferError
+    from sitl.mavlink.link import Link
+    from sitl.gcs.transfer import MissionClient, TransferError
 
     cache = client_cache if client_cache is not None else {}
     if url not in cache:
@@ -178,7 +178,7 @@ def upload_request_answering(url: str, items, timeout_s: float = 60.0, conn=None
 
 def waypoint_mission(n: int, seed: int = 0, lat0: int = -353632610, lon0: int = 1491652300) -> tuple:
     """n items on the wire: home, take-off, waypoints (a speed change every 10), RTL."""
-    from missionplan.mission.items import CMD_DO_CHANGE_SPEED, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT
+    from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT
 
     items = [MissionItem(CMD_NAV_WAYPOINT, 0, x=lat0, y=lon0, z=584.0), MissionItem(CMD_NAV_TAKEOFF, 6, x=lat0, y=lon0, z=30.0)]
     for i in range(2, n - 1):
@@ -257,7 +257,7 @@ def sim_process(n: int, base_port: int, *extra: str):
 
 @contextmanager
 def relay_process(pairs: list[tuple[int, int]], loss: float, dup: float = 0.0, jitter_ms: float = 0.0, seed: int = 1):
-    """One process running a :class:`sitl.relay.UdpRelay` per (listen port, vehicle port) pair."""
+    """One process running a :class:`sitl.launch.relay.UdpRelay` per (listen port, vehicle port) pair."""
     spec = ",".join(f"{a}:{b}" for a, b in pairs)
     proc = _start_ready("relay farm", "relay-farm", spec, str(loss), str(dup), str(jitter_ms), str(seed))
     try:
@@ -270,7 +270,7 @@ def _relay_farm(spec: str, loss: str, dup: str, jitter: str, seed: str) -> None:
     import signal
 
     sys.path.insert(0, str(ROOT))
-    from sitl.relay import Impairment, UdpRelay
+    from sitl.launch.relay import Impairment, UdpRelay
 
     imp = Impairment(loss=float(loss), dup=float(dup), jitter_ms=float(jitter))
     relays = []
@@ -294,8 +294,8 @@ def clean_download(url: str, timeout_s: float = 10.0, cache: dict | None = None)
     With ``cache`` the link stays open for the next check (close it with :func:`close_cache`): a fresh
     link per check would leave the vehicle one more peer to send every message to for its 30 s peer
     timeout, slowing it down for every client measured after it."""
-    from sitl.link import Link
-    from sitl.transfer import MissionClient
+    from sitl.mavlink.link import Link
+    from sitl.gcs.transfer import MissionClient
 
     if cache is None:
         with Link(url) as link:

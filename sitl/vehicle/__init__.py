@@ -17,7 +17,7 @@ Conventions other parts of missionplan rely on:
 - **In-process API.** ``SimFleet(n or [VehicleConfig...], base_port=0, speedup=20, seed=1)``
   is a context manager (``start()``/``stop()``: one thread, all sockets closed);
   ``fleet.vehicles[i]`` is a :class:`SimVehicle` with ``.port``, ``.sysid``,
-  ``.mission`` (tuple of :class:`missionplan.mission.items.MissionItem`, home at
+  ``.mission`` (tuple of :class:`sitl.mavlink.protocol.MissionItem`, home at
   seq 0, as a download returns it), ``.fence``, ``.rally``, ``.state`` /
   ``.position`` (lat, lon, alt AMSL), ``.mode``, ``.armed``, ``.params``
   (ArduPilot names), ``.faults`` (a mutable :class:`Faults`: ``loss_rx``,
@@ -80,9 +80,9 @@ navigator (modes, mission runner), kinematics (copter/plane on WGS84), fence,
 params, signing, vehicle (SimVehicle), fleet (SimFleet, SimClock), offline (fly).
 """
 
-from .config import VehicleConfig
-from .faults import Faults
-from .fleet import SimClock, SimFleet
-from .vehicle import SimVehicle
+from sitl.vehicle.config import VehicleConfig
+from sitl.vehicle.faults import Faults
+from sitl.vehicle.fleet import SimClock, SimFleet
+from sitl.vehicle.vehicle import SimVehicle
 
 __all__ = ["Faults", "SimClock", "SimFleet", "SimVehicle", "VehicleConfig"]

@@ -1,7 +1,7 @@
 """Configuration of one simulated autopilot (frozen): identity, protocol timings, boot, limits.
 
 Defaults are small (fast tests); :meth:`VehicleConfig.ardupilot_like` returns the
-timings observed on ArduPilot SITL (../shared/notes/ardupilot.md, "Running SITL"
+timings observed on ArduPilot SITL (docs/ardupilot.md, "Running SITL"
 and "Mission protocol").
 """
 

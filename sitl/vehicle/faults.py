@@ -2,7 +2,7 @@
 
 A :class:`Faults` object is mutable on purpose: tests change it while the vehicle
 runs (``vehicle.faults.loss_rx = 0.3``). Faults apply per UDP datagram, as in the
-lossy-relay measurements of ../shared/notes/ardupilot.md.
+lossy-relay measurements of docs/ardupilot.md.
 """
 
 from __future__ import annotations

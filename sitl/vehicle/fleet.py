@@ -14,10 +14,10 @@ import threading
 import time
 import traceback
 
-from ..link import in_process_peer
-from .config import VehicleConfig
-from .faults import Faults
-from .vehicle import SimVehicle
+from sitl.mavlink.link import in_process_peer
+from sitl.vehicle.config import VehicleConfig
+from sitl.vehicle.faults import Faults
+from sitl.vehicle.vehicle import SimVehicle
 
 LOOP_IDLE_S = 0.02  # longest sleep of the loop (wall)
 MIN_SLEEP_S = 0.0005

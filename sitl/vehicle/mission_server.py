@@ -2,7 +2,7 @@
 
 MAVLink spec "Mission Protocol" (upload, download, clear, set current) with the
 behaviour of ArduPilot's ``MissionItemProtocol`` observed in
-../shared/notes/ardupilot.md, "Mission protocol":
+docs/ardupilot.md, "Mission protocol":
 
 - seq 0 of a mission is HOME: accepted and discarded on upload, the vehicle's
   home (cmd 16, frame 0, AMSL) on download;
@@ -34,11 +34,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from missionplan.mission.items import (CMD_NAV_WAYPOINT, FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT,
-                                       FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION, MISSION_TYPE_FENCE,
-                                       MISSION_TYPE_MISSION, MISSION_TYPE_RALLY, MissionItem)
+from sitl.mavlink.protocol import CMD_NAV_WAYPOINT, FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION, MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MISSION_TYPE_RALLY, MissionItem
 
-from ..ardupilot_items import returned_params
+from sitl.mavlink.ardupilot_profile import returned_params
 
 # MAV_MISSION_RESULT
 ACCEPTED = 0
@@ -192,7 +190,7 @@ class MissionServer:
 
     def _store_form(self, it: MissionItem) -> MissionItem:
         """An item as ArduPilot stores and returns it (notes: frames, cm altitude, copter params; flag
-        params as in :mod:`sitl.ardupilot_items`)."""
+        params as in :mod:`sitl.mavlink.ardupilot_profile`)."""
         frame = STORED_FRAME.get(it.frame, it.frame)
         _, p2, p3, p4 = returned_params(it.command, (it.param1, it.param2, it.param3, it.param4))
         if it.command == CMD_NAV_WAYPOINT and self.config.vehicle_type == "copter":

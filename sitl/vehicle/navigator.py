@@ -19,11 +19,9 @@ import math
 import time
 from dataclasses import dataclass
 
-from missionplan.mission.items import (CMD_DO_CHANGE_SPEED, CMD_NAV_DELAY, CMD_NAV_LAND, CMD_NAV_LOITER_TIME,
-                                       CMD_NAV_LOITER_UNLIM, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF,
-                                       CMD_NAV_WAYPOINT, FRAME_GLOBAL, FRAME_GLOBAL_INT, NAV_COMMANDS, MissionItem)
+from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_DELAY, CMD_NAV_LAND, CMD_NAV_LOITER_TIME, CMD_NAV_LOITER_UNLIM, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, FRAME_GLOBAL, FRAME_GLOBAL_INT, NAV_COMMANDS, MissionItem
 
-from .kinematics import CopterModel, KinState, PlaneModel, inv, turn_angle
+from sitl.vehicle.kinematics import CopterModel, KinState, PlaneModel, inv, turn_angle
 
 CMD_DO_JUMP = 177
 CMD_NAV_LOITER_TURNS = 18

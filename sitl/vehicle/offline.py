@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .navigator import MS_COMPLETE, Navigator
-from .params import Params
+from sitl.vehicle.navigator import MS_COMPLETE, Navigator
+from sitl.vehicle.params import Params
 
 
 class _Recorder:

@@ -7,7 +7,7 @@ one minute behind the vehicle's clock. Unlike pymavlink's own check, the
 signature is verified BEFORE the stream's timestamp advances, so a forged
 packet cannot poison a stream. Outgoing packets are signed with the same key.
 Keys are 32 bytes from a file that only its owner may read (:func:`load_key`, which is
-:func:`sitl.signing.load_signing_key`).
+:func:`sitl.mavlink.signing.load_signing_key`).
 """
 
 from __future__ import annotations
@@ -20,14 +20,14 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl.signing import SigningKeyError, load_signing_key
+from sitl.mavlink.signing import SigningKeyError, load_signing_key
 
 KEY_BYTES = 32
 SIGNING_EPOCH = 1420070400  # 2015-01-01 UTC; timestamps count 10 us since then
 NEW_STREAM_SLACK = 6000 * 1000  # one minute in 10 us units
 
 
-# Key files: the project's one loader (sitl.signing, shared with the uploader): 32 raw bytes or 64 hex
+# Key files: the project's one loader (sitl.mavlink.signing, shared with the uploader): 32 raw bytes or 64 hex
 # digits from a file only its owner may read or write.
 load_key = load_signing_key
 KeyFileError = SigningKeyError
@@ -86,7 +86,7 @@ def write_key(path: str | Path, key: bytes | None = None) -> bytes:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(key)
-        os.replace(tmp, path)  # atomic, like missionplan.fileio, but owner-only
+        os.replace(tmp, path)  # atomic, like missionplan.core.fileio, but owner-only
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

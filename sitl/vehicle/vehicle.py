@@ -19,16 +19,15 @@ import traceback
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from missionplan.mission.items import (FRAME_GLOBAL, FRAME_GLOBAL_INT, MAV_TYPE_FIXED_WING, MAV_TYPE_QUADROTOR,
-                                       MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MissionItem, deg_to_int)
+from sitl.mavlink.protocol import FRAME_GLOBAL, FRAME_GLOBAL_INT, MAV_TYPE_FIXED_WING, MAV_TYPE_QUADROTOR, MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MissionItem, deg_to_int
 
-from .config import VehicleConfig
-from .faults import DelayQueue, Faults
-from .fence import breached, parse_fence
-from .mission_server import MissionServer
-from .navigator import Navigator
-from .params import Params
-from .signing import VerifyingMAVLink, make_signing
+from sitl.vehicle.config import VehicleConfig
+from sitl.vehicle.faults import DelayQueue, Faults
+from sitl.vehicle.fence import breached, parse_fence
+from sitl.vehicle.mission_server import MissionServer
+from sitl.vehicle.navigator import Navigator
+from sitl.vehicle.params import Params
+from sitl.vehicle.signing import VerifyingMAVLink, make_signing
 
 # MAV_RESULT
 RESULT_ACCEPTED, RESULT_TEMP_REJECTED, RESULT_DENIED, RESULT_UNSUPPORTED, RESULT_FAILED = 0, 1, 2, 3, 4

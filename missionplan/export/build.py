@@ -1,0 +1,516 @@
+"""Plan -> per-vehicle MAVLink missions, fences and rally points (issue 4, Build 2-4; issue 10).
+
+Every vehicle's mission (seq = index; ArduPilot expects home at seq 0)::
+
+    0   NAV_WAYPOINT     planned home (MAV_FRAME_GLOBAL, AMSL)
+    1   NAV_TAKEOFF      to the search altitude H
+    2   DO_CHANGE_SPEED  transit speed
+        -- synchronised start, one of --
+    3   NAV_LOITER_TIME  at the start cell, holding until the common search start (default), or
+    3   NAV_WAYPOINT     start cell, then
+    4   NAV_DELAY        until the UTC time of day ``start_at`` (ArduPilot: param1 -1, params 2-4 h, m, s)
+        -- search: search_seq = (the hold item above, the end-cell waypoint) --
+        DO_CHANGE_SPEED  wherever the leg speed changes (after the waypoint that starts the leg)
+        NAV_WAYPOINT     at every turn cell (collinear runs merged) and at the end cell
+        -- finish --
+        NAV_LAND | NAV_LOITER_UNLIM | NAV_RETURN_TO_LAUNCH
+
+Altitude: MAV_FRAME_GLOBAL_RELATIVE_ALT_INT at H when every home lies at the
+origin's elevation, otherwise MAV_FRAME_GLOBAL_INT at ``origin.alt_amsl_m + H``
+so all vehicles fly the same H above the origin. Waypoints sit on cell centres
+(spec: Scenario, "Coordinates"). The timeline is seconds after the search
+start (negative before it; None where not predicted).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from missionplan.core.errors import InputError
+from missionplan.core.plan import Plan
+from missionplan.core.scenario import Scenario
+from missionplan.export import fence as fence_mod
+from missionplan.export import timing as tm
+from missionplan.world.geodesy import LocalFrame
+from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_DELAY, CMD_NAV_LAND, CMD_NAV_LOITER_TIME, CMD_NAV_LOITER_UNLIM, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION, MAV_TYPE_FIXED_WING, MAV_TYPE_QUADROTOR, MissionItem
+from missionplan.export.mission import VehicleMission
+
+FINISHES = ("land", "loiter", "rtl")
+VEHICLE_TYPES = ("copter", "plane")
+DEFAULT_MAX_ITEMS = 700
+SPEED_CHANGE_TOLERANCE_M_S = 0.005
+"""Leg speeds closer than this share one DO_CHANGE_SPEED."""
+MIN_SEPARATION_CELLS = 0.8
+"""Predicted separation below this many cells is warned about."""
+FENCE_ALT_MARGIN_M = 30.0
+"""Altitude fence (FENCE_ALT_MAX) this far above the search altitude."""
+FENCE_TYPE_ALT_MAX_POLYGON = 5.0
+"""FENCE_TYPE bits: 1 maximum altitude + 4 polygons/circles (no FENCE_RADIUS circle around home)."""
+HOME_ELEVATION_TOLERANCE_M = 0.01
+"""Homes within this of the origin's elevation count as sharing it (relative altitudes)."""
+
+
+class MissionBuildError(InputError):
+    """A plan that cannot become a mission under the options (names the plan file and field)."""
+
+
+@dataclass(frozen=True)
+class VehicleModel:
+    """What the conversion assumes of a vehicle type (ArduPilot defaults, see docs/ardupilot.md).
+
+    ``max_tilt_deg`` bounds the lean (copter, ANGLE_MAX) or bank (plane,
+    ROLL_LIMIT_DEG) a turn may need; ``corner_model`` predicts the time lost
+    per leg with the recommended navigation parameters (copter: fitted to
+    ArduCopter SITL with WPNAV_RADIUS 10 m, WPNAV_ACCEL 5 m/s^2, WPNAV_JERK 5,
+    :data:`missionplan.export.timing.ARDUCOPTER_TUNED`; plane: none known).
+    """
+
+    name: str
+    mav_type: int
+    max_speed_m_s: float
+    min_speed_m_s: float
+    climb_rate_m_s: float
+    descent_rate_m_s: float
+    accel_m_s2: float
+    max_tilt_deg: float
+    speed_type: int  # DO_CHANGE_SPEED param1: 0 airspeed, 1 ground speed
+    takeoff_pitch_deg: float
+    corner_model: tm.CornerModel = tm.NO_CORNER_LOSS
+
+
+VEHICLE_MODELS: dict[str, VehicleModel] = {
+    "copter": VehicleModel("copter", MAV_TYPE_QUADROTOR, max_speed_m_s=15.0, min_speed_m_s=0.0, climb_rate_m_s=2.5,
+                           descent_rate_m_s=1.5, accel_m_s2=2.5, max_tilt_deg=45.0, speed_type=1,
+                           takeoff_pitch_deg=0.0, corner_model=tm.ARDUCOPTER_TUNED),
+    "plane": VehicleModel("plane", MAV_TYPE_FIXED_WING, max_speed_m_s=22.0, min_speed_m_s=10.0, climb_rate_m_s=4.0,
+                          descent_rate_m_s=2.0, accel_m_s2=1.5, max_tilt_deg=45.0, speed_type=0,
+                          takeoff_pitch_deg=15.0),
+}
+
+_HMS = re.compile(r"^([01]\d|2[0-3]):([0-5]\d):([0-5]\d)$")
+
+
+def parse_start_at(text: str | None) -> tuple[int, int, int] | None:
+    """``HH:MM:SS`` (UTC time of day) -> (h, m, s); None passes through."""
+    if text is None:
+        return None
+    m = _HMS.match(str(text).strip())
+    if not m:
+        raise InputError(None, "--start-at", f"must be a UTC time of day HH:MM:SS, got {text!r}")
+    return int(m.group(1)), int(m.group(2)), int(m.group(3))
+
+
+@dataclass(frozen=True)
+class MissionOptions:
+    """How a plan becomes missions (issue 4 "CLI"; defaults in brackets).
+
+    timing ['per-step'|'arrival'], finish ['land'|'loiter'|'rtl'], vehicle_type
+    ['copter'|'plane'], max_speed_m_s [None: the type's, 15 copter / 22 plane],
+    start_at [None: computed LOITER_TIME hold; 'HH:MM:SS': NAV_DELAY until then,
+    UTC], max_items [700, items on the wire incl. home], fence_margin_m [50],
+    building_margin_m [10], sync_margin_s [10: shortest hold], corner_loss_s
+    [0: no corner compensation; None: compensate the vehicle model's calibrated
+    corner model (issue 10); S > 0: compensate S seconds lost per turn],
+    transit_speed_m_s [None: flight.speed_m_s], homes [None: each vehicle's
+    ``start_m`` at the origin's elevation; else {id: (lat, lon, alt_amsl)}],
+    strict [False: UNSAFE findings are warnings; True: they refuse the export].
+    """
+
+    timing: str = "per-step"
+    finish: str = "land"
+    vehicle_type: str = "copter"
+    max_speed_m_s: float | None = None
+    start_at: str | None = None
+    max_items: int = DEFAULT_MAX_ITEMS
+    fence_margin_m: float = 50.0
+    building_margin_m: float = 10.0
+    sync_margin_s: float = 10.0
+    corner_loss_s: float | None = 0.0
+    transit_speed_m_s: float | None = None
+    homes: dict[int, tuple[float, float, float]] | None = field(default=None, hash=False)
+    strict: bool = False
+
+    def __post_init__(self) -> None:
+        def bad(name: str, msg: str) -> InputError:
+            return InputError(None, name, msg)
+
+        if self.timing not in tm.TIMINGS:
+            raise bad("--timing", f"must be one of {', '.join(tm.TIMINGS)}, got {self.timing!r}")
+        if self.finish not in FINISHES:
+            raise bad("--finish", f"must be one of {', '.join(FINISHES)}, got {self.finish!r}")
+        if self.vehicle_type not in VEHICLE_TYPES:
+            raise bad("--vehicle", f"must be one of {', '.join(VEHICLE_TYPES)}, got {self.vehicle_type!r}")
+        if self.max_speed_m_s is not None and not (self.max_speed_m_s > 0 and math.isfinite(self.max_speed_m_s)):
+            raise bad("--max-speed", f"must be a positive number, got {self.max_speed_m_s!r}")
+        if int(self.max_items) < 3:
+            raise bad("--max-items", f"must be at least 3, got {self.max_items!r}")
+        for name in ("fence_margin_m", "building_margin_m", "sync_margin_s"):
+            v = getattr(self, name)
+            if not (v >= 0 and math.isfinite(v)):
+                raise bad(name, f"must be >= 0, got {v!r}")
+        if self.corner_loss_s is not None and not (self.corner_loss_s >= 0 and math.isfinite(self.corner_loss_s)):
+            raise bad("--corner-loss", f"must be >= 0 seconds, got {self.corner_loss_s!r}")
+        parse_start_at(self.start_at)
+
+    @property
+    def model(self) -> VehicleModel:
+        """The vehicle model of ``vehicle_type``."""
+        return VEHICLE_MODELS[self.vehicle_type]
+
+    @property
+    def max_speed(self) -> float:
+        """The speed limit in force (m/s)."""
+        return self.model.max_speed_m_s if self.max_speed_m_s is None else float(self.max_speed_m_s)
+
+    @property
+    def corner_model(self) -> tm.CornerModel:
+        """The corner model the leg speeds compensate (NO_CORNER_LOSS: none)."""
+        if self.corner_loss_s is None:
+            return self.model.corner_model
+        return tm.constant_turn_model(float(self.corner_loss_s))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able copy (for the mission set manifest)."""
+        d = {k: getattr(self, k) for k in ("timing", "finish", "vehicle_type", "max_speed_m_s", "start_at",
+                                           "max_items", "fence_margin_m", "building_margin_m", "sync_margin_s",
+                                           "corner_loss_s", "transit_speed_m_s", "strict")}
+        d["max_items"] = int(d["max_items"])
+        if self.homes:
+            d["homes"] = {str(k): list(v) for k, v in self.homes.items()}
+        return d
+
+
+def recommended_nav_params(options: MissionOptions, cruise_m_s: float, max_leg_m_s: float,
+                           min_radius_m: float) -> dict[str, float]:
+    """Navigation parameters (ArduPilot names) the uploader should set and verify (issue 10).
+
+    Copter: the settings that flew the recorded grid mission closest to the
+    plan (WPNAV_RADIUS 10 m, WPNAV_ACCEL 5 m/s^2, WPNAV_JERK 5 m/s^3) and
+    ANGLE_MAX 45 deg when a leg needs more than the ~10 m/s a 30 deg lean
+    allows. Plane: cruise and maximum airspeed around the leg speeds (the
+    minimum, a stall margin, is left to the airframe), 45 deg bank and a
+    waypoint radius that starts a 45-deg turn in time.
+    """
+    if options.vehicle_type == "copter":
+        return {"WPNAV_SPEED": round(cruise_m_s * 100.0), "WPNAV_RADIUS": 1000.0, "WPNAV_ACCEL": 500.0,
+                "WPNAV_JERK": 5.0, "ANGLE_MAX": 4500.0 if max_leg_m_s > 10.0 else 3000.0}
+    model = options.model
+    turn_r = max_leg_m_s ** 2 / (tm.GRAVITY_M_S2 * math.tan(math.radians(model.max_tilt_deg)))
+    return {"AIRSPEED_CRUISE": round(cruise_m_s, 2),
+            "AIRSPEED_MAX": float(math.ceil(max(max_leg_m_s * 1.15, cruise_m_s))),
+            "ROLL_LIMIT_DEG": model.max_tilt_deg,
+            "WP_RADIUS": float(math.ceil(turn_r * math.tan(math.radians(22.5)))),
+            "WP_LOITER_RAD": float(math.ceil(max(turn_r * 1.5, 30.0)))}
+
+
+def _transit_time(distance_m: float, speed: float, accel: float) -> float:
+    """Rest-to-rest time over ``distance_m`` at ``speed`` with acceleration ``accel`` (trapezoid)."""
+    if distance_m <= 0:
+        return 0.0
+    if distance_m >= speed * speed / accel:
+        return distance_m / speed + speed / accel
+    return 2.0 * math.sqrt(distance_m / accel)
+
+
+@dataclass(frozen=True)
+class _Vehicle:
+    """Per-vehicle intermediate results of the builder."""
+
+    index: int
+    vid: int
+    legs: tm.Legs
+    speeds: np.ndarray
+    times: np.ndarray
+    home: tuple[int, int, float]
+    home_m: np.ndarray
+    pre_s: float
+    late_s: float
+
+
+class MissionBuilder:
+    """Build every vehicle's mission, fence and rally points from a plan (module doc).
+
+    ``MissionBuilder(options).build(plan, scenario, plan_path=None)`` sets
+    ``missions_`` (list of :class:`VehicleMission`), ``zones_`` (fence zones,
+    local metres), ``warnings_`` (list of str), ``frame_`` (the
+    :class:`LocalFrame`), ``search_start_utc_``, ``arrival_spread_s_``
+    (spread of the predicted arrivals at the end cells, mission clock) and
+    ``min_separation_m_`` (closest predicted approach of two vehicles during
+    the search, :func:`timing.min_separation`).
+    """
+
+    def __init__(self, options: MissionOptions | None = None):
+        self.options = options or MissionOptions()
+
+    # -------------------------------------------------------------- checks
+    def _fail(self, field: str | None, msg: str) -> MissionBuildError:
+        return MissionBuildError(self._plan_path, field, msg)
+
+    def _check(self, plan: Plan, scenario: Scenario) -> dict[int, int]:
+        if not plan.flyable:
+            raise self._fail("flyable", f"the plan is not flyable (method {plan.method!r}: its ideal paths jump "
+                                        "between cells); export needs a plan whose cells are lattice moves")
+        spec_of = {v.id: i for i, v in enumerate(scenario.vehicles)}
+        lx, ly = scenario.area.cells
+        for i, v in enumerate(plan.vehicles):
+            if v.id not in spec_of:
+                raise self._fail(f"vehicles[{i}].id", f"vehicle {v.id} is not in scenario {scenario.name!r} "
+                                                      f"(ids {sorted(spec_of)})")
+            c = v.cells
+            out = np.flatnonzero((c[:, 0] < 0) | (c[:, 0] >= lx) | (c[:, 1] < 0) | (c[:, 1] >= ly))
+            if out.size:
+                k = int(out[0])
+                raise self._fail(f"vehicles[{i}].cells[{k}]", f"{c[k].tolist()} lies outside the {lx}x{ly} grid")
+            if len(c) < 2:
+                raise self._fail(f"vehicles[{i}].cells", "a path needs at least 2 cells")
+        if plan.scenario and plan.scenario != scenario.name:
+            self.warnings_.append(f"plan was made for scenario {plan.scenario!r}, exporting with {scenario.name!r}")
+        return spec_of
+
+    # -------------------------------------------------------------- build
+    def build(self, plan: Plan, scenario: Scenario, plan_path: str | Path | None = None) -> "MissionBuilder":
+        """Build the missions; raises :class:`MissionBuildError` when the plan cannot be flown as asked."""
+        self._plan_path = None if plan_path is None else str(plan_path)
+        self.warnings_: list[str] = []
+        opt, model = self.options, self.options.model
+        spec_of = self._check(plan, scenario)
+        frame = LocalFrame(scenario.area.origin)
+        origin = scenario.area.origin
+        cell = scenario.area.cell_size_m
+        step_s = scenario.step_s
+        H = scenario.flight.altitude_m
+        vmax = opt.max_speed
+        transit_v = min(opt.transit_speed_m_s or scenario.flight.speed_m_s, vmax)
+        start_at = parse_start_at(opt.start_at)
+
+        homes = {}
+        for vp in plan.vehicles:
+            spec = scenario.vehicles[spec_of[vp.id]]
+            if opt.homes and vp.id in opt.homes:
+                lat, lon, alt = opt.homes[vp.id]
+                hx, hy = frame.to_local(lat, lon)
+                homes[vp.id] = (np.array([float(hx), float(hy)]), float(alt))
+            else:
+                homes[vp.id] = (np.asarray(spec.start_m, dtype=float), float(origin.alt_amsl_m))
+        relative = all(abs(a - origin.alt_amsl_m) <= HOME_ELEVATION_TOLERANCE_M for _, a in homes.values())
+        alt_frame = FRAME_GLOBAL_RELATIVE_ALT_INT if relative else FRAME_GLOBAL_INT
+        alt = H if relative else origin.alt_amsl_m + H
+
+        vehicles: list[_Vehicle] = []
+        for i, vp in enumerate(plan.vehicles):
+            try:
+                legs = tm.merge_legs(vp.cells, cell)
+            except ValueError as exc:
+                raise self._fail(f"vehicles[{i}].cells", str(exc)) from None
+            speeds = tm.leg_speeds(legs, opt.timing, plan.steps, step_s)
+            times = tm.waypoint_times(legs, speeds)
+            self._check_speeds(i, vp.id, legs, speeds, vmax, model, scenario)
+            cm = opt.corner_model
+            speeds = tm.compensate_corners(legs, speeds, cm, transit_v, model.min_speed_m_s, vmax, opt.timing)
+            late = 0.0
+            if cm != tm.NO_CORNER_LOSS:
+                late = float(tm.flown_times(legs, speeds, cm, transit_v)[-1] - times[-1])
+                if late > 0.5:
+                    self.warnings_.append(f"vehicle {vp.id}: corner compensation within {vmax:g} m/s leaves "
+                                          f"{late:.1f} s of predicted lateness at the end cell")
+            home_m, home_alt = homes[vp.id]
+            start_m = scenario.area.cell_centre_m(legs.cells[0])
+            dist = float(np.hypot(*(start_m - home_m)))
+            pre = H / model.climb_rate_m_s + _transit_time(dist, transit_v, model.accel_m_s2)
+            hlat, hlon = frame.to_int(home_m[0], home_m[1])
+            vehicles.append(_Vehicle(i, vp.id, legs, speeds, times, (int(hlat), int(hlon), home_alt), home_m, pre,
+                                     late))
+
+        w_m, h_m = scenario.area.extent_m
+        fm = opt.fence_margin_m
+        for v in vehicles:
+            if not (-fm <= v.home_m[0] <= w_m + fm and -fm <= v.home_m[1] <= h_m + fm):
+                self.warnings_.append(f"vehicle {v.vid}: home lies outside the inclusion fence (area + {fm:g} m): "
+                                      "the fence would be breached at take-off")
+        if opt.vehicle_type == "plane" and opt.finish == "land":
+            self.warnings_.append("plane: --finish land descends onto the end cell from the search altitude with no "
+                                  "approach leg; prefer --finish rtl or loiter and land from the ground station")
+        t0 = max(v.pre_s for v in vehicles) + opt.sync_margin_s
+        paths = [np.vstack([v.home_m, scenario.area.cell_centre_m(plan.vehicles[v.index].cells)]) for v in vehicles]
+
+        def describe(j: int, k: int) -> str:
+            v = vehicles[j]
+            if k == 0:
+                return f"vehicle {v.vid} on its transit from home to the start cell"
+            c = plan.vehicles[v.index].cells
+            return f"vehicle {v.vid} between steps {k} and {k + 1} ({c[k - 1].tolist()} -> {c[k].tolist()})"
+
+        zones, fwarn = fence_mod.fence_zones(scenario, paths, opt.fence_margin_m, opt.building_margin_m, describe)
+        self.warnings_.extend(fwarn)
+        fence_items = fence_mod.fence_items(zones, frame)
+
+        missions, arrivals = [], []
+        for v in vehicles:
+            vm = self._mission(v, scenario, frame, alt_frame, alt, transit_v, t0, start_at, fence_items)
+            if len(vm.mission) > opt.max_items:
+                raise self._fail(f"vehicles[{v.index}]",
+                                 f"vehicle {v.vid}: the mission needs {len(vm.mission)} items (home included), over "
+                                 f"the autopilot's limit --max-items {opt.max_items}; its path has "
+                                 f"{v.legs.count} legs (turns) and {vm.meta['speed_changes']} speed changes"
+                                 + ("; --timing arrival needs no speed changes" if opt.timing == "per-step" else ""))
+            missions.append(vm)
+            arrivals.append(vm.meta["arrival_mission_s"])
+        sep, sep_t, (a, b) = tm.min_separation([scenario.area.cell_centre_m(v.legs.cells) for v in vehicles],
+                                               [v.times for v in vehicles])
+        self.min_separation_m_ = sep
+        if len(vehicles) > 1 and sep < MIN_SEPARATION_CELLS * cell:
+            k = int(sep_t // step_s)
+            self.warnings_.append(f"UNSAFE: vehicles {vehicles[a].vid} and {vehicles[b].vid} come within {sep:.1f} m "
+                                  f"of each other {sep_t:.1f} s into the search (less than {MIN_SEPARATION_CELLS:g} "
+                                  f"cell; near steps {k + 1}-{k + 2}, e.g. crossing diagonals) on the mission's "
+                                  "timeline")
+        unsafe = [w for w in self.warnings_ if w.startswith("UNSAFE")]
+        if opt.strict and unsafe:
+            raise self._fail(None, f"--strict: {unsafe[0]}" + (f" (and {len(unsafe) - 1} more)" if len(unsafe) > 1
+                                                                else ""))
+        self.frame_ = frame
+        self.zones_ = zones
+        self.missions_ = missions
+        self.altitude_frame_ = "relative" if relative else "amsl"
+        self.search_start_utc_ = opt.start_at
+        self.arrival_spread_s_ = float(max(arrivals) - min(arrivals)) if start_at is None else 0.0
+        if self.arrival_spread_s_ > step_s:
+            raise self._fail(None, f"predicted arrivals spread {self.arrival_spread_s_:.2f} s, more than one "
+                                   f"control period ({step_s:g} s)")
+        return self
+
+    def _check_speeds(self, i: int, vid: int, legs: tm.Legs, speeds: np.ndarray, vmax: float, model: VehicleModel,
+                      scenario: Scenario) -> None:
+        top = float(speeds.max()) if speeds.size else 0.0
+        low = float(speeds.min()) if speeds.size else 0.0
+        if self.options.timing == "per-step" and top > vmax + 1e-9:
+            arrival = tm.arrival_speed(legs, self._steps_of(legs), scenario.step_s)
+            ok_cruise = scenario.flight.speed_m_s * vmax / top
+            raise self._fail(f"vehicles[{i}]",
+                             f"vehicle {vid}: per-step timing needs {top:.2f} m/s on diagonal legs, over --max-speed "
+                             f"{vmax:g} m/s; set flight.speed_m_s <= {math.floor(ok_cruise * 100) / 100:g} m/s, "
+                             f"or raise --max-speed to {math.ceil(top * 100) / 100:g}, or use --timing arrival "
+                             f"(needs {arrival:.2f} m/s)")
+        if self.options.timing == "arrival" and top > vmax + 1e-9:
+            raise self._fail(f"vehicles[{i}]", f"vehicle {vid}: arrival timing needs {top:.2f} m/s, over --max-speed "
+                                               f"{vmax:g} m/s; raise --max-speed to {math.ceil(top * 100) / 100:g} "
+                                               "or lower flight.speed_m_s")
+        if low < model.min_speed_m_s - 1e-9:
+            raise self._fail(f"vehicles[{i}]", f"vehicle {vid}: a leg needs {low:.2f} m/s, below the {model.name}'s "
+                                               f"minimum {model.min_speed_m_s:g} m/s")
+
+    def _predicted(self, v: _Vehicle, scenario: Scenario, transit_v: float) -> dict[str, Any]:
+        """Predicted lateness on the plan's clock under the vehicle type's corner model (issue 10), and the
+        largest gap between the mission's own timeline and the plan's clock (0 for per-step timing)."""
+        model = self.options.model.corner_model
+        plan_t = v.legs.index * scenario.step_s
+        flown = tm.flown_times(v.legs, v.speeds, model, transit_v)
+        return {"lateness_model": model.name,
+                "predicted_lateness_end_s": round(float(flown[-1] - plan_t[-1]), 3),
+                "predicted_lateness_max_s": round(float(np.max(np.abs(flown - plan_t))), 3),
+                "plan_clock_error_max_s": round(float(np.max(np.abs(v.times - plan_t))), 3)}
+
+    @staticmethod
+    def _steps_of(legs: tm.Legs) -> int:
+        return int(legs.index[-1]) + 1
+
+    def _mission(self, v: _Vehicle, scenario: Scenario, frame: LocalFrame, alt_frame: int, alt: float,
+                 transit_v: float, t0: float, start_at: tuple[int, int, int] | None,
+                 fence_items: tuple[MissionItem, ...]) -> VehicleMission:
+        opt, model = self.options, self.options.model
+        H = scenario.flight.altitude_m
+        wp_m = scenario.area.cell_centre_m(v.legs.cells)
+        lat, lon = frame.to_int(wp_m[:, 0], wp_m[:, 1])
+        hlat, hlon, halt = v.home
+        t_takeoff = H / model.climb_rate_m_s
+        hold = 0.0 if start_at else float(max(round(t0 - v.pre_s), 0))
+        search_start = v.pre_s + hold  # mission clock (s after MISSION_START), loiter mode
+        rel = (lambda t: t - search_start) if start_at is None else (lambda t: None)
+
+        items: list[MissionItem] = []
+        times: list[float | None] = []
+
+        def add(item: MissionItem, t: float | None) -> int:
+            items.append(item)
+            times.append(None if t is None else float(t))
+            return len(items) - 1
+
+        def speed_item(s: float) -> MissionItem:
+            return MissionItem(CMD_DO_CHANGE_SPEED, FRAME_MISSION, param1=float(model.speed_type),
+                               param2=round(float(s), 3), param3=-1.0)
+
+        add(MissionItem(CMD_NAV_WAYPOINT, FRAME_GLOBAL, x=hlat, y=hlon, z=halt), None)
+        add(MissionItem(CMD_NAV_TAKEOFF, alt_frame, param1=model.takeoff_pitch_deg, x=hlat, y=hlon, z=alt),
+            rel(t_takeoff))
+        add(speed_item(transit_v), rel(t_takeoff))
+        sx, sy = int(lat[0]), int(lon[0])
+        if start_at is None:
+            first = add(MissionItem(CMD_NAV_LOITER_TIME, alt_frame, param1=hold, x=sx, y=sy, z=alt), 0.0)
+        else:
+            add(MissionItem(CMD_NAV_WAYPOINT, alt_frame, x=sx, y=sy, z=alt), None)
+            h, m, s = start_at
+            first = add(MissionItem(CMD_NAV_DELAY, FRAME_MISSION, param1=-1.0, param2=float(h), param3=float(m),
+                                    param4=float(s)), 0.0)
+        current = transit_v
+        changes = 0
+        for k in range(v.legs.count):  # one item (or two) per leg: the mission is a list of items
+            s = float(v.speeds[k])
+            if abs(s - current) > SPEED_CHANGE_TOLERANCE_M_S:
+                add(speed_item(s), float(v.times[k]))
+                current = s
+                changes += 1
+            last = add(MissionItem(CMD_NAV_WAYPOINT, alt_frame, x=int(lat[k + 1]), y=int(lon[k + 1]), z=alt),
+                       float(v.times[k + 1]))
+        arrival = float(v.times[-1])
+        ex, ey = int(lat[-1]), int(lon[-1])
+        if opt.finish == "land":
+            add(MissionItem(CMD_NAV_LAND, alt_frame, x=ex, y=ey, z=0.0), arrival + H / model.descent_rate_m_s)
+        elif opt.finish == "loiter":
+            add(MissionItem(CMD_NAV_LOITER_UNLIM, alt_frame, x=ex, y=ey, z=alt), None)
+        else:
+            back = float(np.hypot(*(wp_m[-1] - v.home_m)))
+            add(MissionItem(CMD_NAV_RETURN_TO_LAUNCH, FRAME_MISSION),
+                arrival + _transit_time(back, transit_v, model.accel_m_s2) + H / model.descent_rate_m_s)
+
+        load = tm.turn_load(v.legs, v.speeds)
+        limit = tm.GRAVITY_M_S2 * math.tan(math.radians(model.max_tilt_deg))
+        if load.max_lateral_accel_m_s2 > limit:
+            raise self._fail(f"vehicles[{v.index}]",
+                             f"vehicle {v.vid}: a 45-deg turn needs {load.max_lateral_accel_m_s2:.2f} m/s^2 lateral "
+                             f"acceleration (radius {load.min_radius_m:.1f} m), more than the {model.name}'s "
+                             f"{limit:.2f} m/s^2 ({model.max_tilt_deg:g} deg); lower the speed")
+        rally = fence_mod.rally_items(wp_m[-1:], frame, H + scenario.area.origin.alt_amsl_m - halt)
+        top = float(v.speeds.max()) if v.speeds.size else transit_v
+        meta = {
+            "timing": opt.timing, "finish": opt.finish, "step_s": scenario.step_s,
+            "hold_s": hold, "pre_search_s": None if start_at else round(v.pre_s, 3),
+            "search_start_mission_s": None if start_at else round(search_start, 3),
+            "search_start_utc": opt.start_at,
+            "arrival_s": arrival, "arrival_mission_s": None if start_at else round(search_start + arrival, 3),
+            "legs": v.legs.count, "speed_changes": changes,
+            "leg_speed_min_m_s": round(float(v.speeds.min()), 3), "leg_speed_max_m_s": round(top, 3),
+            "path_length_m": round(float(v.legs.length_m.sum()), 1),
+            "max_lateral_accel_m_s2": round(load.max_lateral_accel_m_s2, 3),
+            "max_bank_deg": round(load.max_bank_deg, 2), "min_turn_radius_m": round(load.min_radius_m, 2),
+            "max_speed_m_s": opt.max_speed, "vehicle_mav_type": model.mav_type,
+            "corner_model": opt.corner_model.name, "compensated_lateness_end_s": round(v.late_s, 3),
+            **self._predicted(v, scenario, transit_v),
+            "nav_params": recommended_nav_params(opt, transit_v, max(top, transit_v), load.min_radius_m),
+            "fence_params": {"FENCE_TYPE": FENCE_TYPE_ALT_MAX_POLYGON,
+                             "FENCE_ALT_MAX": round(H + scenario.area.origin.alt_amsl_m - halt + FENCE_ALT_MARGIN_M, 1)},
+        }
+        return VehicleMission(vehicle_id=v.vid, mission=tuple(items), fence=fence_items, rally=rally,
+                              vehicle_type=opt.vehicle_type, cruise_speed_m_s=float(transit_v),
+                              timeline_s=tuple(times), search_seq=(first, last), meta=meta)
+
+
+def build_missions(plan: Plan, scenario: Scenario, options: MissionOptions | None = None,
+                   plan_path: str | Path | None = None) -> list[VehicleMission]:
+    """Every vehicle's :class:`VehicleMission` for ``plan`` (issue 4; see :class:`MissionBuilder`)."""
+    return MissionBuilder(options).build(plan, scenario, plan_path).missions_

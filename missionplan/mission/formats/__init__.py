@@ -1,8 +1,0 @@
-"""Ground-station file formats: QGroundControl .plan, Mission Planner .waypoints, GeoJSON."""
-
-from .geojson import mission_set_geojson, write_geojson
-from .qgc_plan import plan_document, read_qgc_plan, write_qgc_plan
-from .wpl import read_wpl, wpl_text, write_wpl
-
-__all__ = ["plan_document", "read_qgc_plan", "write_qgc_plan", "read_wpl", "wpl_text", "write_wpl",
-           "mission_set_geojson", "write_geojson"]

@@ -1,0 +1,1 @@
+"""Helpers shared by the tests: simulated clients, a fake ArduCopter SITL, flight and planner helpers."""
