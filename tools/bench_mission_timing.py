@@ -2,7 +2,7 @@
 """How well do exported missions keep the plan's clock? (issues 4 and 10, conversion side)
 
 1. Fits the per-leg time loss of the recorded ArduCopter SITL flights
-   (shared/data/arducopter-grid-flight: mission-v1.waypoints flown with
+   (tests/data: grid-flight-mission-v1.waypoints flown with
    default and tuned navigation parameters) by leg class, the data behind
    ``missionplan.export.timing.ARDUCOPTER_TUNED``.
 2. For a plan of a paper scenario, exports the mission variants (per-step,
@@ -39,9 +39,7 @@ from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_WAYPOINT  # noqa:
 from missionplan.planning.make import make_plan  # noqa: E402
 from missionplan.core.scenario import load_scenario  # noqa: E402
 
-DATA = Path("/work/shared/data/arducopter-grid-flight")
-if not DATA.is_dir():
-    DATA = ROOT.parent / "shared" / "data" / "arducopter-grid-flight"
+DATA = ROOT / "tests" / "data" / "arducopter-grid-flight"   # the recorded ArduCopter SITL grid flights
 
 
 def leg_losses(tlog: Path, wpl: Path) -> np.ndarray:
@@ -82,7 +80,7 @@ def leg_losses(tlog: Path, wpl: Path) -> np.ndarray:
 
 
 def fit_table() -> None:
-    wpl = DATA / "mission-v1.waypoints"
+    wpl = ROOT / "tests" / "data" / "grid-flight-mission-v1.waypoints"
     print("## 1. Loss per leg in the recorded ArduCopter SITL flights (s, flown - planned)\n")
     print("| flight | leg | moves | n | mean | sd | mean / speed rise (s per m/s) |")
     print("|---|---|---|---|---|---|---|")

@@ -1,13 +1,13 @@
 """Extract the reference numbers of the ArduCopter SITL grid flights (issue 10 part 1).
 
-Reads ``mission-v1.waypoints`` and the two tlogs of
-../shared/data/arducopter-grid-flight/ (default and tuned navigation settings)
+Reads ``tests/data/grid-flight-mission-v1.waypoints`` and the two tlogs of
+tests/data/arducopter-grid-flight/ (default and tuned navigation settings)
 and writes tests/data/grid_flight_reference.json: per flight the navigation
 parameters, the search duration (reaching the start-cell waypoint, seq 2, to
 the end-cell waypoint), the planned duration, the lateness per turn, the
 median speed at the 45-degree corners and on straights, and every leg's
-flown duration. The tests compare the simulator against these numbers; the
-2 MB tlogs stay out of the repository.
+flown duration. The tests compare the simulator against these numbers (the tlogs,
+3.5 MB, are kept in tests/data so that this and tools/bench_mission_timing.py run from a clone).
 
     python tools/extract_grid_flight.py [DATA_DIR] [--out tests/data/grid_flight_reference.json]
 
@@ -122,13 +122,13 @@ def analyse(rows, log) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("data", nargs="?", default=str(ROOT.parent / "shared" / "data" / "arducopter-grid-flight"))
+    ap.add_argument("data", nargs="?", default=str(ROOT / "tests" / "data" / "arducopter-grid-flight"))
     ap.add_argument("--out", default=str(ROOT / "tests" / "data" / "grid_flight_reference.json"))
     args = ap.parse_args(argv)
     from missionplan.core.fileio import atomic_write_json
 
     data = Path(args.data)
-    rows = read_wpl(data / "mission-v1.waypoints")
+    rows = read_wpl(ROOT / "tests" / "data" / "grid-flight-mission-v1.waypoints")
     out = {"mission": "grid-flight-mission-v1.waypoints", "source": "ArduCopter SITL (ArduPilot master, mid-2025), "
            "quad, speedup 20, one vehicle of three", "flights": {}}
     print(f"{'flight':8} {'search s':>9} {'planned':>8} {'late/turn':>9} {'corner':>7} {'straight':>8}  params")
