@@ -96,6 +96,7 @@ def replan_remaining(scenario: Scenario, plan: Plan, step: int, lost: dict[int, 
     """
     from missionplan.objective.flown import payoff_of_cells
     from missionplan.planning.make import make_plan
+    from missionplan.world.grid import Grid
 
     lost = dict(lost or {})
     T = plan.steps
@@ -119,8 +120,9 @@ def replan_remaining(scenario: Scenario, plan: Plan, step: int, lost: dict[int, 
     if new_buildings:
         _check_clear(scen2, vehicles)
     sub = make_plan(scen2, method=method, steps=T - step, seed=seed)
-    with_ = payoff_of_cells(scenario, looked + [v.cells for v in sub.vehicles])
-    without = payoff_of_cells(scenario, looked + [v.cells[step:] for v in survivors])
+    grid = Grid.from_scenario(scenario)
+    with_ = payoff_of_cells(grid, looked + [v.cells for v in sub.vehicles])
+    without = payoff_of_cells(grid, looked + [v.cells[step:] for v in survivors])
     return ReplanResult(sub, step, float(with_), float(without), scen2)
 
 

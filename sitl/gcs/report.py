@@ -4,6 +4,8 @@ Input is plain data: the plan, the scenario, every vehicle's
 :class:`~sitl.mavlink.protocol.VehicleMission` and the flown
 :class:`Track` (from :class:`sitl.gcs.monitor.FlightMonitor`, live or replayed
 from a ``.tlog``). Output is a frozen :class:`FlightReport` with a JSON form.
+:func:`build_report` composes the measures, each a function of plain arrays in
+:mod:`sitl.gcs.report_measures`.
 
 What it measures, per vehicle and for the fleet:
 
@@ -48,29 +50,19 @@ from typing import Any
 import numpy as np
 
 from missionplan.core.fileio import atomic_write_json
-from missionplan.world.geodesy import LocalFrame
-from sitl.mavlink.protocol import CMD_NAV_FENCE_CIRCLE_EXCLUSION, CMD_NAV_FENCE_CIRCLE_INCLUSION, CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
-from missionplan.export.mission import VehicleMission
 from missionplan.core.plan import Plan
 from missionplan.core.scenario import Scenario
+from missionplan.export.mission import VehicleMission
+from missionplan.world.geodesy import LocalFrame
+from missionplan.world.grid import Grid
 
+from sitl.gcs import report_measures as measure
 from sitl.gcs.schedule import SearchSchedule, local_xy
 
 REPORT_FORMAT = "missionplan-flight-report"
 REPORT_VERSION = 1
-LATENESS_SAMPLE_S = 1.0
-"""Lateness-versus-time series resolution (s of flight clock) stored in the report."""
-SEPARATION_SAMPLE_S = 0.5
-"""Time resolution of the flown minimum separation (s)."""
 TRACK_SAMPLE_S = 2.0
 """Resolution of the flown track stored in the report JSON (s)."""
-PROGRESS_TOL_S = 0.5
-"""A planned step counts as flown when the progress came this close (s of plan; ~5 m, well inside its cell).
-
-Telemetry is sampled: the last sample before a vehicle switches to its next item
-lies a little short of the waypoint."""
-MAX_GAP_S = 5.0
-"""A track gap longer than this (flight clock) is not interpolated across (no looks there)."""
 
 
 @dataclass(frozen=True)
@@ -302,7 +294,7 @@ class FlightReport:
         return atomic_write_json(path, self.to_dict())
 
 
-# ------------------------------------------------------------------ helpers
+# ------------------------------------------------------------------ JSON
 
 
 def _r(v: float | None, nd: int) -> float | None:
@@ -330,155 +322,33 @@ def _jsonable(v: Any) -> Any:
     return v
 
 
-def _runs(mask: np.ndarray, t: np.ndarray) -> tuple[int, float]:
-    """Number of True runs in ``mask`` and their total duration on clock ``t``."""
-    if len(mask) == 0 or not mask.any():
-        return 0, 0.0
-    m = mask.astype(np.int8)
-    starts = np.flatnonzero(np.diff(np.concatenate([[0], m])) == 1)
-    dt = np.diff(t, append=t[-1])
-    return int(len(starts)), float(dt[mask].sum())
-
-
-def sample_track(track: Track, frame: LocalFrame, t_query: np.ndarray, max_gap_s: float = MAX_GAP_S) -> np.ndarray:
-    """Flown local position at times ``t_query`` (n, 2); NaN outside the track, in long gaps or after loss."""
-    t_query = np.asarray(t_query, dtype=float)
-    out = np.full(t_query.shape + (2,), np.nan)
-    if len(track.t_s) == 0:
-        return out
-    xy = track.xy(frame)
-    out[..., 0] = np.interp(t_query, track.t_s, xy[:, 0])
-    out[..., 1] = np.interp(t_query, track.t_s, xy[:, 1])
-    k = np.clip(np.searchsorted(track.t_s, t_query), 1, max(len(track.t_s) - 1, 1))
-    gap = (track.t_s[k] - track.t_s[k - 1]) if len(track.t_s) > 1 else np.zeros(t_query.shape)
-    bad = (t_query < track.t_s[0]) | (t_query > track.t_s[-1]) | (gap > max_gap_s)
-    if track.lost_at_s is not None:
-        bad |= t_query > track.lost_at_s
-    out[bad] = np.nan
-    return out
-
-
-def fence_zones(fence: tuple, frame: LocalFrame) -> tuple[list, list]:
-    """Inclusion and exclusion zones of fence items as ``('poly', (n,2))`` / ``('circle', centre, r)`` in metres.
-
-    Polygon vertices come in runs of ``param1`` items (MAV_CMD_NAV_FENCE_POLYGON_VERTEX_*).
-    """
-    inc, exc = [], []
-    i = 0
-    items = list(fence)
-    while i < len(items):
-        it = items[i]
-        if it.command in (CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION):
-            n = max(int(round(it.param1)), 1)
-            run = items[i:i + n]
-            poly = local_xy(frame, np.array([v.lat for v in run]), np.array([v.lon for v in run]))
-            (inc if it.command == CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION else exc).append(("poly", poly))
-            i += n
-            continue
-        if it.command in (CMD_NAV_FENCE_CIRCLE_INCLUSION, CMD_NAV_FENCE_CIRCLE_EXCLUSION):
-            c = local_xy(frame, np.array(it.lat), np.array(it.lon))
-            (inc if it.command == CMD_NAV_FENCE_CIRCLE_INCLUSION else exc).append(("circle", c, float(it.param1)))
-        i += 1
-    return inc, exc
-
-
-def _inside(zone: tuple, xy: np.ndarray) -> np.ndarray:
-    if zone[0] == "circle":
-        return np.hypot(*(xy - zone[1]).T) <= zone[2]
-    from matplotlib.path import Path as MplPath
-
-    return MplPath(zone[1]).contains_points(xy)
-
-
-def fence_breaches(fence: tuple, frame: LocalFrame, xy: np.ndarray) -> np.ndarray:
-    """Whether each position breaks the geofence: outside every inclusion zone (if any) or inside an exclusion."""
-    inc, exc = fence_zones(fence, frame)
-    bad = np.zeros(len(xy), dtype=bool)
-    if inc:
-        ok = np.zeros(len(xy), dtype=bool)
-        for z in inc:
-            ok |= _inside(z, xy)
-        bad |= ~ok
-    for z in exc:
-        bad |= _inside(z, xy)
-    return bad
-
-
-def nofly_breaches(scenario: Scenario, xy: np.ndarray) -> np.ndarray:
-    """Whether each position lies inside a tall building's footprint (X^R)."""
-    bad = np.zeros(len(xy), dtype=bool)
-    for b in scenario.buildings:
-        if scenario.tall(b):
-            bad |= b.contains(xy[:, 0], xy[:, 1])
-    return bad
-
-
-def _pairwise_min(pos: np.ndarray) -> float | None:
-    """Minimum pairwise distance over time of positions (V, n, 2), ignoring NaN."""
-    if pos.shape[0] < 2:
-        return None
-    i, j = np.triu_indices(pos.shape[0], 1)
-    d = np.hypot(*(pos[i] - pos[j]).transpose(2, 0, 1))
-    d = d[np.isfinite(d)]
-    return float(d.min()) if d.size else None
-
-
-def cells_of(scenario: Scenario, xy: np.ndarray) -> np.ndarray:
-    """Grid cells of positions (n, 2) (spec: floor, clamped into the grid)."""
-    a = scenario.area
-    c = np.floor(xy / a.cell_size_m).astype(np.int64)
-    return np.column_stack([np.clip(c[:, 0], 0, a.cells[0] - 1), np.clip(c[:, 1], 0, a.cells[1] - 1)])
-
-
-def _progress_time(t: np.ndarray, tau: np.ndarray, mark: float, since: float, allow_extrapolation: bool,
-                   max_extrapolation_s: float = 10.0) -> float | None:
-    """Flight-clock time at which the along-track progress first reached planned time ``mark``.
-
-    Interpolated between samples; when the samples stop short of it (the vehicle
-    switched to its next item between two position reports) and the item is known
-    done, extrapolated at the planned pace from the last sample (at most
-    ``max_extrapolation_s`` of plan).
-    """
-    ok = np.isfinite(tau) & (t >= since)
-    if not ok.any():
-        return None
-    tt, pp = t[ok], np.maximum.accumulate(tau[ok])
-    k = int(np.searchsorted(pp, mark - 1e-6, side="left"))
-    if k < len(pp):
-        if k == 0 or pp[k] <= pp[k - 1]:
-            return float(tt[k])
-        f = (mark - pp[k - 1]) / (pp[k] - pp[k - 1])
-        return float(tt[k - 1] + np.clip(f, 0.0, 1.0) * (tt[k] - tt[k - 1]))
-    if allow_extrapolation and mark - pp[-1] <= max_extrapolation_s:
-        return float(tt[-1] + (mark - pp[-1]))
-    return None
-
-
-def _at_progress(t: np.ndarray, xy: np.ndarray, tau: np.ndarray, marks: np.ndarray) -> np.ndarray:
-    """Flown positions where the along-track progress ``tau`` (planned time) first reached each of ``marks``.
-
-    NaN for marks never reached. The progress is made monotone (running maximum) so a
-    vehicle that drifts back on a leg is not counted twice.
-    """
-    ok = np.isfinite(tau)
-    out = np.full((len(marks), 2), np.nan)
-    if ok.sum() < 1:
-        return out
-    pp, xx = np.maximum.accumulate(tau[ok]), xy[ok]
-    marks = np.asarray(marks, dtype=float) - PROGRESS_TOL_S
-    k = np.searchsorted(pp, marks, side="left")
-    hit = k < len(pp)
-    kk = np.clip(k, 0, len(pp) - 1)
-    prev = np.clip(kk - 1, 0, None)
-    span = pp[kk] - pp[prev]
-    f = np.where(span > 0, (marks - pp[prev]) / np.where(span > 0, span, 1.0), 1.0)
-    f = np.clip(np.where(kk == 0, 1.0, f), 0.0, 1.0)
-    pos = xx[prev] + f[:, None] * (xx[kk] - xx[prev])
-    out[hit] = pos[hit]
-    return out
-
-
 # ------------------------------------------------------------------ the report
+
+
+@dataclass(frozen=True)
+class _Judging:
+    """What every vehicle is judged against: the scenario, its frame and grid, the plan's step times."""
+
+    scenario: Scenario
+    frame: LocalFrame
+    grid: Grid
+    step_times: np.ndarray
+    fleet_t0: float | None
+
+
+@dataclass(frozen=True)
+class _Flown:
+    """One vehicle's report and what the fleet's measures take from it.
+
+    ``at_steps``: flown positions on the plan's clock (NaN where not flown); ``clock_cells`` /
+    ``path_cells``: the cells looked from on the plan's clock / along the path (None when the
+    plan's clock is unknown or nothing was flown).
+    """
+
+    report: VehicleReport
+    at_steps: np.ndarray
+    clock_cells: np.ndarray | None = None
+    path_cells: np.ndarray | None = None
 
 
 def build_report(plan: Plan, scenario: Scenario, missions: dict[int, VehicleMission], tracks: dict[int, Track],
@@ -493,179 +363,44 @@ def build_report(plan: Plan, scenario: Scenario, missions: dict[int, VehicleMiss
     from missionplan.objective.flown import payoff_of_cells
 
     frame = LocalFrame(scenario.area.origin)
-    step_s = scenario.step_s
-    steps = plan.steps
     uploads = uploads or {}
     ids = [v.id for v in plan.vehicles if v.id in missions]
-
-    # per-vehicle search start on the flight clock
-    t0: dict[int, float] = {}
-    done: dict[int, np.ndarray] = {}
-    sched: dict[int, SearchSchedule] = {}
+    schedules = {vid: SearchSchedule.from_mission(missions[vid], frame) for vid in ids}
+    done = {vid: tracks[vid].done_times(len(missions[vid].mission)) for vid in ids if tracks.get(vid) is not None}
+    starts = {vid: t for vid, d in done.items() if (t := measure.search_start(missions[vid], d)) is not None}
+    judging = _Judging(scenario, frame, Grid.from_scenario(scenario), np.arange(plan.steps) * scenario.step_s,
+                       float(np.median(list(starts.values()))) if starts else None)
+    shown = replanned or plan
+    flown = []
     for vid in ids:
-        vm = missions[vid]
-        sched[vid] = SearchSchedule.from_mission(vm, frame)
-        tr = tracks.get(vid)
-        if tr is None:
-            continue
-        done[vid] = tr.done_times(len(vm.mission))
-        first = vm.search_seq[0]
-        ts = done[vid][first]
-        if math.isfinite(ts):
-            t0[vid] = float(ts - (vm.timeline_s[first] or 0.0))
-    fleet_t0 = float(np.median(list(t0.values()))) if t0 else None
-
-    vreports = []
-    clock_cells: list[np.ndarray] = []
-    path_cells: list[np.ndarray] = []
-    arrivals = []
-    step_times = np.arange(steps) * step_s
-    flown_at_steps = []
-    for vid in ids:
-        vm = missions[vid]
-        sc = sched[vid]
-        tr = tracks.get(vid)
-        planned_xy = scenario.area.cell_centre_m((replanned or plan).vehicle(vid).cells)
-        if tr is None or len(tr.t_s) == 0:
-            vreports.append(_empty_vehicle(vid, planned_xy, uploads.get(vid, {})))
-            flown_at_steps.append(np.full((steps, 2), np.nan))
-            continue
-        xy = tr.xy(frame)
-        # missions uploaded in flight (replanning) take over at their epoch times
-        epochs = [(-math.inf, vm)] + [(float(t), m) for t, m in tr.epochs]
-        scheds = [sc] + [SearchSchedule.from_mission(m, frame) for _, m in epochs[1:]]
-        vm_last = epochs[-1][1]
-        done_last = done[vid] if len(epochs) == 1 else tr.since(epochs[-1][0]).done_times(len(vm_last.mission))
-        last = vm_last.search_seq[1]
-        t_reached = float(done_last[last]) if math.isfinite(done_last[last]) else None
-        vt0 = t0.get(vid)
-        # the plan's clock: the fleet's start (synchronised), else this vehicle's own
-        clock0 = fleet_t0 if fleet_t0 is not None else vt0
-        planned_arr = None if clock0 is None else clock0 + float(vm_last.timeline_s[last] or 0.0)
-        tau, xte = np.full(len(xy), np.nan), np.full(len(xy), np.nan)
-        bounds = [e[0] for e in epochs] + [math.inf]
-        for i, sch_i in enumerate(scheds):
-            sel = (tr.t_s >= bounds[i]) & (tr.t_s < bounds[i + 1])
-            if sel.any():
-                tau[sel], xte[sel] = sch_i.project(xy[sel], tr.current_seq[sel])
-        # arrival at the end cell: when the progress reached the end waypoint (or its REACHED came first)
-        t_prog = _progress_time(tr.t_s, tau, float(vm_last.timeline_s[last] or 0.0), bounds[-2],
-                                allow_extrapolation=t_reached is not None)
-        cands = [x for x in (t_reached, t_prog) if x is not None]
-        t_arr = min(cands) if cands else None
-        arr_late = None if (t_arr is None or planned_arr is None) else t_arr - planned_arr
-        if t_arr is not None:
-            arrivals.append(t_arr)
-        # lateness and cross-track on the legs
-        if clock0 is not None:
-            late = (tr.t_s - clock0) - tau
-            ok = np.isfinite(late)
-            grid_t = np.arange(tr.t_s[0], tr.t_s[-1] + 1e-9, LATENESS_SAMPLE_S)
-            lt = np.interp(grid_t, tr.t_s[ok], late[ok]) if ok.sum() >= 2 else np.array([])
-            if ok.sum() >= 2:
-                inside = (grid_t >= tr.t_s[ok][0]) & (grid_t <= tr.t_s[ok][-1])
-                lat_t, lat_v = grid_t[inside] - clock0, lt[inside]
-            else:
-                lat_t, lat_v = np.array([]), np.array([])
-            xte_ok = xte[np.isfinite(xte)]
+        planned_xy = scenario.area.cell_centre_m(shown.vehicle(vid).cells)
+        track = tracks.get(vid)
+        if track is None or len(track.t_s) == 0:
+            flown.append(_Flown(_unflown_vehicle(vid, planned_xy, uploads.get(vid, {})),
+                                np.full((plan.steps, 2), np.nan)))
         else:
-            lat_t, lat_v, xte_ok = np.array([]), np.array([]), np.array([])
-        # incursions during the whole flown track
-        f_cnt, f_dur = _runs(fence_breaches(vm.fence, frame, xy), tr.t_s) if vm.fence else (0, 0.0)
-        n_cnt, n_dur = _runs(nofly_breaches(scenario, xy), tr.t_s)
-        # the planned path itself (straight legs between cell centres) may clip a footprint corner
-        fine = np.linspace(0.0, len(planned_xy) - 1.0, 10 * len(planned_xy))
-        pfine = np.column_stack([np.interp(fine, np.arange(len(planned_xy)), planned_xy[:, 0]),
-                                 np.interp(fine, np.arange(len(planned_xy)), planned_xy[:, 1])])
-        n_plan, _ = _runs(nofly_breaches(scenario, pfine), fine)
-        # looks on the plan's clock
-        pay_clock = None
-        cells_clock = np.zeros((0, 2), dtype=np.int64)
-        if clock0 is not None:
-            pos = sample_track(tr, frame, clock0 + step_times)
-            flown_at_steps.append(pos)
-            good = np.all(np.isfinite(pos), axis=1)
-            cells_clock = cells_of(scenario, pos[good])
-            clock_cells.append(cells_clock)
-            pay_clock = float(payoff_of_cells(scenario, [cells_clock]))
-            # the cells flown over, whenever: where the along-track progress passed each planned step
-            pos_path = _at_progress(tr.t_s, xy, tau, step_times)
-            path_cells.append(cells_of(scenario, pos_path[np.all(np.isfinite(pos_path), axis=1)]))
-        else:
-            flown_at_steps.append(np.full((steps, 2), np.nan))
-        keep = _decimate(tr.t_s, TRACK_SAMPLE_S)
-        vreports.append(VehicleReport(
-            vehicle_id=vid,
-            completed=t_arr is not None,
-            arrival_reached_s=t_reached,
-            lost=tr.lost_at_s is not None and t_arr is None,
-            search_start_s=vt0,
-            arrival_s=t_arr,
-            planned_arrival_s=planned_arr,
-            arrival_lateness_s=arr_late,
-            max_lateness_s=float(np.max(np.abs(lat_v))) if len(lat_v) else None,
-            final_lateness_s=float(lat_v[-1]) if len(lat_v) else None,
-            cross_track_median_m=float(np.median(xte_ok)) if len(xte_ok) else None,
-            cross_track_p95_m=float(np.percentile(xte_ok, 95)) if len(xte_ok) else None,
-            cross_track_max_m=float(np.max(xte_ok)) if len(xte_ok) else None,
-            fence_incursions=f_cnt, fence_incursion_s=f_dur,
-            nofly_incursions=n_cnt, nofly_incursion_s=n_dur,
-            payoff_flown_clock=pay_clock,
-            lateness_t_s=lat_t, lateness_s=lat_v,
-            track_t_s=tr.t_s[keep], track_xy_m=xy[keep],
-            planned_xy_m=planned_xy,
-            flown_cells=cells_clock,
-            statustext=tuple(f"{t:.1f} s [{sev}] {txt}" for t, sev, txt in tr.statustext),
-            upload=dict(uploads.get(vid, {})),
-            nofly_planned_incursions=n_plan,
-            lateness_p95_s=float(np.percentile(np.abs(lat_v), 95)) if len(lat_v) else None,
-        ))
-
-    flown_clock = float(payoff_of_cells(scenario, clock_cells)) if clock_cells else None
-    flown_cells = float(payoff_of_cells(scenario, path_cells)) if path_cells else None
-
-    # separations
+            flown.append(_judge_vehicle(judging, missions[vid], schedules[vid], track, done[vid], starts.get(vid),
+                                        planned_xy, uploads.get(vid, {})))
+    reports = tuple(f.report for f in flown)
+    clock_cells = [f.clock_cells for f in flown if f.clock_cells is not None]
+    path_cells = [f.path_cells for f in flown if f.path_cells is not None]
+    arrivals = [r.arrival_s for r in reports if r.arrival_s is not None]
     planned = np.stack([scenario.area.cell_centre_m(plan.vehicle(vid).cells) for vid in ids])
-    sep_plan = _pairwise_min(planned)
-    sub = 8
-    frac = np.arange(steps * sub - sub + 1) / sub
-    planned_path = np.stack([np.column_stack([np.interp(frac, np.arange(steps), p[:, 0]),
-                                              np.interp(frac, np.arange(steps), p[:, 1])]) for p in planned])
-    sep_plan_path = _pairwise_min(planned_path)
-    sep_steps = _pairwise_min(np.stack(flown_at_steps)) if flown_at_steps else None
-    sep_flown = None
-    if fleet_t0 is not None and len(ids) > 1:
-        t_hi = max(arrivals) if arrivals else fleet_t0 + steps * step_s
-        grid_t = np.arange(fleet_t0, t_hi + 1e-9, SEPARATION_SAMPLE_S)
-        pos = []
-        for vid in ids:
-            tr = tracks.get(vid)
-            if tr is None or len(tr.t_s) == 0:
-                continue
-            p = sample_track(tr, frame, grid_t)
-            vt0 = t0.get(vid, fleet_t0)
-            vr = next(v for v in vreports if v.vehicle_id == vid)
-            t_end = vr.arrival_s if vr.arrival_s is not None else np.inf
-            p[(grid_t < vt0) | (grid_t > t_end)] = np.nan  # only while searching
-            pos.append(p)
-        if len(pos) > 1:
-            sep_flown = _pairwise_min(np.stack(pos))
-
-    spread = (max(arrivals) - min(arrivals)) if len(arrivals) == len(ids) and arrivals else None
+    sep_plan, sep_plan_path = measure.planned_separations(planned)
     return FlightReport(
         scenario=plan.scenario or scenario.name,
         method=plan.method,
-        steps=steps,
-        step_s=step_s,
+        steps=plan.steps,
+        step_s=scenario.step_s,
         timekeeping=timekeeping,
-        vehicles=tuple(vreports),
-        search_start_s=fleet_t0,
-        arrival_spread_s=spread,
+        vehicles=reports,
+        search_start_s=judging.fleet_t0,
+        arrival_spread_s=measure.arrival_spread(arrivals, len(ids)),
         planned_payoff=float(plan.payoff),
-        flown_payoff_clock=flown_clock,
-        flown_payoff_path=flown_cells,
-        min_separation_flown_m=sep_flown,
-        min_separation_flown_steps_m=sep_steps,
+        flown_payoff_clock=float(payoff_of_cells(judging.grid, clock_cells)) if clock_cells else None,
+        flown_payoff_path=float(payoff_of_cells(judging.grid, path_cells)) if path_cells else None,
+        min_separation_flown_m=_flown_separation(judging, ids, tracks, reports, starts, arrivals),
+        min_separation_flown_steps_m=measure.pairwise_min(np.stack([f.at_steps for f in flown])) if flown else None,
         min_separation_planned_m=sep_plan,
         min_separation_planned_path_m=sep_plan_path,
         verified=bool(verified),
@@ -673,19 +408,99 @@ def build_report(plan: Plan, scenario: Scenario, missions: dict[int, VehicleMiss
     )
 
 
-def _decimate(t: np.ndarray, dt: float) -> np.ndarray:
-    """Indices keeping about one sample per ``dt`` (always the first and last)."""
-    if len(t) == 0:
-        return np.zeros(0, dtype=np.int64)
-    bins = np.floor((t - t[0]) / dt).astype(np.int64)
-    keep = np.flatnonzero(np.diff(np.concatenate([[-1], bins])) != 0)
-    if keep[-1] != len(t) - 1:
-        keep = np.append(keep, len(t) - 1)
-    return keep
+def _judge_vehicle(judging: _Judging, vm: VehicleMission, schedule: SearchSchedule, track: Track, done: np.ndarray,
+                   start_s: float | None, planned_xy: np.ndarray, upload: dict) -> _Flown:
+    """Every per-vehicle measure of one flown track (module docstring)."""
+    from missionplan.objective.flown import payoff_of_cells
+
+    scenario, frame = judging.scenario, judging.frame
+    xy = track.xy(frame)
+    # missions uploaded in flight (replanning) take over at their epoch times
+    takeover = [-math.inf] + [float(t) for t, _ in track.epochs]
+    schedules = [schedule] + [SearchSchedule.from_mission(m, frame) for _, m in track.epochs]
+    vm_last = track.epochs[-1][1] if track.epochs else vm
+    done_last = track.since(takeover[-1]).done_times(len(vm_last.mission)) if track.epochs else done
+    end_seq = vm_last.search_seq[1]
+    end_plan_s = float(vm_last.timeline_s[end_seq] or 0.0)
+    t_reached = float(done_last[end_seq]) if math.isfinite(done_last[end_seq]) else None
+    # the plan's clock: the fleet's start (synchronised), else this vehicle's own
+    clock0 = judging.fleet_t0 if judging.fleet_t0 is not None else start_s
+    planned_arrival = None if clock0 is None else clock0 + end_plan_s
+    tau, xte = measure.project_on_schedules(track.t_s, xy, track.current_seq, schedules, takeover)
+    t_arrival = measure.arrival(track.t_s, tau, end_plan_s, takeover[-1], t_reached)
+    if clock0 is not None:
+        late_t, late = measure.lateness_series(track.t_s, tau, clock0)
+        xte_ok = xte[np.isfinite(xte)]
+        at_steps = measure.sample_positions(track.t_s, xy, clock0 + judging.step_times, track.lost_at_s)
+        clock_cells = measure.finite_cells(scenario, at_steps)
+        path_cells = measure.cells_along_path(scenario, track.t_s, xy, tau, judging.step_times)
+        payoff_clock = float(payoff_of_cells(judging.grid, [clock_cells]))
+    else:
+        late_t, late, xte_ok = np.array([]), np.array([]), np.array([])
+        at_steps, clock_cells, path_cells = np.full((len(judging.step_times), 2), np.nan), None, None
+        payoff_clock = None
+    fence_count, fence_s = measure.fence_incursions(vm.fence, frame, track.t_s, xy)
+    nofly_count, nofly_s = measure.nofly_incursions(scenario, track.t_s, xy)
+    keep = measure.decimate(track.t_s, TRACK_SAMPLE_S)
+    report = VehicleReport(
+        vehicle_id=vm.vehicle_id,
+        completed=t_arrival is not None,
+        lost=track.lost_at_s is not None and t_arrival is None,
+        search_start_s=start_s,
+        arrival_s=t_arrival,
+        arrival_reached_s=t_reached,
+        planned_arrival_s=planned_arrival,
+        arrival_lateness_s=None if t_arrival is None or planned_arrival is None else t_arrival - planned_arrival,
+        max_lateness_s=float(np.max(np.abs(late))) if len(late) else None,
+        lateness_p95_s=float(np.percentile(np.abs(late), 95)) if len(late) else None,
+        final_lateness_s=float(late[-1]) if len(late) else None,
+        cross_track_median_m=float(np.median(xte_ok)) if len(xte_ok) else None,
+        cross_track_p95_m=float(np.percentile(xte_ok, 95)) if len(xte_ok) else None,
+        cross_track_max_m=float(np.max(xte_ok)) if len(xte_ok) else None,
+        fence_incursions=fence_count,
+        fence_incursion_s=fence_s,
+        nofly_incursions=nofly_count,
+        nofly_incursion_s=nofly_s,
+        nofly_planned_incursions=measure.planned_nofly_incursions(scenario, planned_xy),
+        payoff_flown_clock=payoff_clock,
+        lateness_t_s=late_t,
+        lateness_s=late,
+        track_t_s=track.t_s[keep],
+        track_xy_m=xy[keep],
+        planned_xy_m=planned_xy,
+        flown_cells=clock_cells if clock_cells is not None else np.zeros((0, 2), dtype=np.int64),
+        statustext=tuple(f"{t:.1f} s [{sev}] {txt}" for t, sev, txt in track.statustext),
+        upload=dict(upload),
+    )
+    return _Flown(report, at_steps, clock_cells, path_cells)
 
 
-def _empty_vehicle(vid: int, planned_xy: np.ndarray, upload: dict) -> VehicleReport:
-    e = np.zeros(0)
-    return VehicleReport(vid, False, True, None, None, None, None, None, None, None, None, None, 0, 0.0, 0, 0.0,
-                         None, e, e, e, np.zeros((0, 2)), planned_xy, np.zeros((0, 2), dtype=np.int64),
-                         (), dict(upload))
+def _unflown_vehicle(vid: int, planned_xy: np.ndarray, upload: dict) -> VehicleReport:
+    """The report of a vehicle with no telemetry at all: lost, nothing measured."""
+    empty = np.zeros(0)
+    return VehicleReport(
+        vehicle_id=vid, completed=False, lost=True, search_start_s=None, arrival_s=None, planned_arrival_s=None,
+        arrival_lateness_s=None, max_lateness_s=None, final_lateness_s=None, cross_track_median_m=None,
+        cross_track_p95_m=None, cross_track_max_m=None, fence_incursions=0, fence_incursion_s=0.0,
+        nofly_incursions=0, nofly_incursion_s=0.0, payoff_flown_clock=None, lateness_t_s=empty, lateness_s=empty,
+        track_t_s=empty, track_xy_m=np.zeros((0, 2)), planned_xy_m=planned_xy,
+        flown_cells=np.zeros((0, 2), dtype=np.int64), upload=dict(upload))
+
+
+def _flown_separation(judging: _Judging, ids: list[int], tracks: dict[int, Track], reports: tuple[VehicleReport, ...],
+                      starts: dict[int, float], arrivals: list[float]) -> float | None:
+    """Flown minimum separation while the vehicles search (from the fleet's start to the last arrival)."""
+    t0 = judging.fleet_t0
+    if t0 is None or len(ids) < 2:
+        return None
+    t_end = max(arrivals) if arrivals else t0 + len(judging.step_times) * judging.scenario.step_s
+    t = measure.separation_times(t0, t_end)
+    positions = []
+    for vid, report in zip(ids, reports):
+        track = tracks.get(vid)
+        if track is None or len(track.t_s) == 0:
+            continue
+        end = report.arrival_s if report.arrival_s is not None else np.inf
+        positions.append(measure.searching_positions(track.t_s, track.xy(judging.frame), track.lost_at_s, t,
+                                                     starts.get(vid, t0), end))
+    return measure.pairwise_min(np.stack(positions)) if len(positions) > 1 else None

@@ -96,11 +96,12 @@ def test_guided_link_loss_hands_the_vehicle_back_to_its_mission():
         mode2 = v2.mode
     # vehicle 1 flew the timed trajectory: on the plan's clock all the way
     from missionplan.objective.flown import payoff_of_cells
+    from missionplan.world.grid import Grid
 
     v1 = r.vehicle(1)
     assert v1.completed and abs(v1.arrival_lateness_s) <= 3.0  # typically 1-2 s
     assert v1.lateness_p95_s < scen.step_s and v1.max_lateness_s < 2 * scen.step_s
-    assert v1.payoff_flown_clock >= 0.98 * payoff_of_cells(scen, [plan.vehicle(1).cells])
+    assert v1.payoff_flown_clock >= 0.98 * payoff_of_cells(Grid.from_scenario(scen), [plan.vehicle(1).cells])
     assert r.extra["guided_targets"] > 100
     v = r.vehicle(2)
     assert v.completed and not v.lost  # it came back and finished its mission in AUTO

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from missionplan.world.geodesy import LocalFrame
+from missionplan.world.grid import Grid
 from missionplan.core.plan import MOVES, Plan, VehiclePath, headings_from_cells
 from missionplan.core.scenario import parse_scenario
 
@@ -57,7 +58,7 @@ def small_case(steps: int = 30, altitude_m: float = 30.0, n_vehicles: int = 2, *
 
     scen, paths = small_scenario(steps, altitude_m, n_vehicles)
     vehicles = tuple(VehiclePath(i + 1, p, headings_from_cells(p)) for i, p in enumerate(paths))
-    payoff = payoff_of_cells(scen, paths)
+    payoff = payoff_of_cells(Grid.from_scenario(scen), paths)
     plan = Plan(scen.name, "test-loop", steps, vehicles, payoff, payoff, 1.0, 0.0)
     opts = MissionOptions(**{"sync_margin_s": 2.0, "fence_margin_m": 50.0, **mission_options})
     missions = {vm.vehicle_id: vm for vm in build_missions(plan, scen, opts)}
@@ -113,7 +114,7 @@ def write_small_mission_set(tmp_path, steps: int = 30, altitude_m: float = 30.0,
     (tmp_path / "fly-test.toml").write_text("\n".join(lines) + "\n")
     scen = load_scenario(tmp_path / "fly-test.toml")
     vehicles = tuple(VehiclePath(i + 1, p, headings_from_cells(p)) for i, p in enumerate(paths))
-    payoff = payoff_of_cells(scen, paths)
+    payoff = payoff_of_cells(Grid.from_scenario(scen), paths)
     plan = Plan(scen.name, "test-loop", steps, vehicles, payoff, payoff, 1.0, 0.0)
     opts = MissionOptions(**{"sync_margin_s": 2.0, **mission_options})
     out = tmp_path / "missions"
