@@ -42,14 +42,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sitl.launch import ardupilot_sitl as ap  # noqa: E402
+from sitl.launch import ardupilot_sitl as ap, locate  # noqa: E402
 
 FAKE = ROOT / "tests" / "fake_arducopter.py"
 
 
 def run_once(binary, defaults, n, speedup, env, timeout):
     homes = [(k + 1, -35.363261, 149.165230 + 0.0005 * k, 584.0, 0.0) for k in range(n)]
-    first = ap.find_free_instances(n, start=random.randint(100, 4000)) if env else "auto"
+    first = locate.find_free_instances(n, start=random.randint(100, 4000)) if env else "auto"
     s = ap.ArduPilotSITL(binary, defaults, homes, speedup=speedup, first_instance=first, env=env)
     t0 = time.monotonic()
     s.start()
@@ -79,7 +79,7 @@ def bench_upload(binary, defaults, sizes, speedup, repeat, timeout):
         s.wait_ready(timeout=timeout)  # with the EKF settled: uploads right after boot are slower (SITL warm-up)
         url = s.connections[1]
         # the clean check runs over SERIAL2 (TCP 5763+10N), open throughout: SERIAL0 takes one client at a time
-        check = Link(f"tcp:{ap.HOST}:{ap.instance_ports(s.instances_[1])[2]}").open()
+        check = Link(f"tcp:{locate.HOST}:{locate.instance_ports(s.instances_[1])[2]}").open()
         checker = MissionClient(check.wait_vehicle(1, timeout=10))
         try:
             for client in UPLOAD_CLIENTS:

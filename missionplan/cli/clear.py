@@ -6,10 +6,13 @@ vehicle does not confirm.
 
 from __future__ import annotations
 
+from sitl.mavlink.protocol import MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MISSION_TYPE_RALLY
+
 NAME = "clear"
 HELP = "clear the missions (and/or fence, rally) that vehicles hold"
 
-_TYPES = {"mission": (0,), "fence": (1,), "rally": (2,), "all": (0, 1, 2)}
+_TYPES = {"mission": (MISSION_TYPE_MISSION,), "fence": (MISSION_TYPE_FENCE,), "rally": (MISSION_TYPE_RALLY,),
+          "all": (MISSION_TYPE_MISSION, MISSION_TYPE_FENCE, MISSION_TYPE_RALLY)}
 
 
 def add_arguments(parser) -> None:

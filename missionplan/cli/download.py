@@ -9,10 +9,13 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from sitl.mavlink.protocol import MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MISSION_TYPE_RALLY
+
 NAME = "download"
 HELP = "download the missions (and fence, rally) that vehicles hold"
 
-_TYPES = {"mission": (0,), "fence": (1,), "rally": (2,), "all": (0, 1, 2)}
+_TYPES = {"mission": (MISSION_TYPE_MISSION,), "fence": (MISSION_TYPE_FENCE,), "rally": (MISSION_TYPE_RALLY,),
+          "all": (MISSION_TYPE_MISSION, MISSION_TYPE_FENCE, MISSION_TYPE_RALLY)}
 
 
 def add_arguments(parser) -> None:
@@ -33,23 +36,24 @@ def run(args) -> int:
     from missionplan.core.fileio import atomic_write_json
 
     from missionplan.cli.upload import for_each_vehicle
+    from sitl.gcs.transfer import MISSION_TYPE_NAMES
 
     results = for_each_vehicle(args, lambda client: {t: client.download(t) for t in _TYPES[args.type]})
     failed = []
-    names = {0: "mission", 1: "fence", 2: "rally"}
     for vid, got, err in results:
         if err:
             print(f"vehicle {vid}: FAILED: {err}")
             failed.append(vid)
             continue
         if args.out:
-            doc = {"vehicle_id": vid, **{names[t]: [_item_dict(i) for i in items] for t, items in got.items()}}
+            doc = {"vehicle_id": vid,
+                   **{MISSION_TYPE_NAMES[t]: [_item_dict(i) for i in items] for t, items in got.items()}}
             path = atomic_write_json(Path(args.out) / f"vehicle-{vid}.json", doc)
-            print(f"vehicle {vid}: " + ", ".join(f"{len(v)} {names[t]} items" for t, v in got.items())
+            print(f"vehicle {vid}: " + ", ".join(f"{len(v)} {MISSION_TYPE_NAMES[t]} items" for t, v in got.items())
                   + f" -> {path}")
             continue
         for t, items in got.items():
-            print(f"vehicle {vid}: {len(items)} {names[t]} items")
+            print(f"vehicle {vid}: {len(items)} {MISSION_TYPE_NAMES[t]} items")
             for seq, it in enumerate(items):
                 print(f"  {seq:4d} cmd {it.command:5d} frame {it.frame:2d} "
                       f"p {it.param1:g} {it.param2:g} {it.param3:g} {it.param4:g} "

@@ -62,28 +62,23 @@ def for_each_vehicle(args, action) -> list[tuple[int, object, str | None]]:
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    from sitl.mavlink.link import Link, LinkError
+    from sitl.mavlink.link import LinkError
     from sitl.mavlink.signing import load_signing_key
+    from sitl.gcs.connections import FleetLinks
     from sitl.gcs.transfer import MissionClient, TransferError
 
     conns = parse_connect(args.connect)
     key = load_signing_key(args.signing_key) if args.signing_key else None
-    links = {url: Link(url, signing_key=key).open() for url in set(conns.values())}
 
-    def one(vid):
-        url = conns[vid]
-        shared = sum(1 for u in conns.values() if u == url) > 1
-        try:
-            return vid, action(MissionClient(links[url].wait_vehicle(vid if shared else None, args.wait))), None
-        except (LinkError, TransferError) as exc:
-            return vid, None, str(exc)
+    with FleetLinks(conns, signing_key=key, vehicle_wait_s=args.wait) as links:
+        def one(vid):
+            try:
+                return vid, action(MissionClient(links.vehicle(vid))), None
+            except (LinkError, TransferError) as exc:
+                return vid, None, str(exc)
 
-    try:
         with ThreadPoolExecutor(max_workers=len(conns)) as pool:
             return list(pool.map(one, sorted(conns)))
-    finally:
-        for link in links.values():
-            link.close()
 
 
 def add_arguments(parser) -> None:
@@ -113,10 +108,11 @@ def run(args) -> int:
             raise InputError(None, "--vehicles", f"expected comma-separated ids, got {args.vehicles!r}") from None
         missions = [m for m in missions if m.vehicle_id in want]
     else:
+        connected = [m for m in missions if m.vehicle_id in conns]
         skipped = [m.vehicle_id for m in missions if m.vehicle_id not in conns]
-        missions = [m for m in missions if m.vehicle_id in conns] or missions
-        if skipped and len(missions) < len(skipped) + len(missions):
+        if connected and skipped:  # (none connected: the error below names them all)
             print(f"not uploading vehicle(s) {', '.join(map(str, skipped))}: no --connect given", file=sys.stderr)
+        missions = connected or missions
     missing = [m.vehicle_id for m in missions if m.vehicle_id not in conns]
     if missing:
         raise InputError(None, "--connect", f"no connection for vehicle(s) {', '.join(map(str, missing))}")

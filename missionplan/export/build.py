@@ -33,11 +33,12 @@ from typing import Any
 import numpy as np
 
 from missionplan.core.errors import InputError
-from missionplan.core.plan import Plan
+from missionplan.core.plan import Plan, VehiclePath
 from missionplan.core.scenario import Scenario
 from missionplan.export import fence as fence_mod
 from missionplan.export import timing as tm
 from missionplan.world.geodesy import LocalFrame
+from missionplan.world.separation import MIN_SEPARATION_CELLS
 from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_DELAY, CMD_NAV_LAND, CMD_NAV_LOITER_TIME, CMD_NAV_LOITER_UNLIM, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION, MAV_TYPE_FIXED_WING, MAV_TYPE_QUADROTOR, MissionItem
 from missionplan.export.mission import VehicleMission
 
@@ -46,8 +47,6 @@ VEHICLE_TYPES = ("copter", "plane")
 DEFAULT_MAX_ITEMS = 700
 SPEED_CHANGE_TOLERANCE_M_S = 0.005
 """Leg speeds closer than this share one DO_CHANGE_SPEED."""
-MIN_SEPARATION_CELLS = 0.8
-"""Predicted separation below this many cells is warned about."""
 FENCE_ALT_MARGIN_M = 30.0
 """Altitude fence (FENCE_ALT_MAX) this far above the search altitude."""
 FENCE_TYPE_ALT_MAX_POLYGON = 5.0
@@ -233,6 +232,30 @@ class _Vehicle:
     late_s: float
 
 
+class _Timeline:
+    """Mission items in order with their timeline: seconds after the search start, None where not predicted.
+
+    ``search_start_mission_s``: the search start on the mission clock (s after MISSION_START), None when the
+    search starts at a UTC time (``start_at``): the items before it then have no predicted time.
+    """
+
+    def __init__(self, search_start_mission_s: float | None):
+        self.search_start_mission_s = search_start_mission_s
+        self.items: list[MissionItem] = []
+        self.times: list[float | None] = []
+
+    def add(self, item: MissionItem, t: float | None) -> int:
+        """Append ``item`` done at search time ``t``; returns its seq."""
+        self.items.append(item)
+        self.times.append(None if t is None else float(t))
+        return len(self.items) - 1
+
+    def add_mission_time(self, item: MissionItem, t_mission_s: float) -> int:
+        """Append ``item`` done at mission time ``t_mission_s`` (before the search)."""
+        start = self.search_start_mission_s
+        return self.add(item, None if start is None else t_mission_s - start)
+
+
 class MissionBuilder:
     """Build every vehicle's mission, fence and rally points from a plan (module doc).
 
@@ -278,98 +301,24 @@ class MissionBuilder:
         """Build the missions; raises :class:`MissionBuildError` when the plan cannot be flown as asked."""
         self._plan_path = None if plan_path is None else str(plan_path)
         self.warnings_: list[str] = []
-        opt, model = self.options, self.options.model
+        opt = self.options
         spec_of = self._check(plan, scenario)
         frame = LocalFrame(scenario.area.origin)
         origin = scenario.area.origin
-        cell = scenario.area.cell_size_m
-        step_s = scenario.step_s
-        H = scenario.flight.altitude_m
-        vmax = opt.max_speed
-        transit_v = min(opt.transit_speed_m_s or scenario.flight.speed_m_s, vmax)
+        transit_v = min(opt.transit_speed_m_s or scenario.flight.speed_m_s, opt.max_speed)
         start_at = parse_start_at(opt.start_at)
-
-        homes = {}
-        for vp in plan.vehicles:
-            spec = scenario.vehicles[spec_of[vp.id]]
-            if opt.homes and vp.id in opt.homes:
-                lat, lon, alt = opt.homes[vp.id]
-                hx, hy = frame.to_local(lat, lon)
-                homes[vp.id] = (np.array([float(hx), float(hy)]), float(alt))
-            else:
-                homes[vp.id] = (np.asarray(spec.start_m, dtype=float), float(origin.alt_amsl_m))
+        homes = self._homes(plan, scenario, spec_of, frame)
         relative = all(abs(a - origin.alt_amsl_m) <= HOME_ELEVATION_TOLERANCE_M for _, a in homes.values())
         alt_frame = FRAME_GLOBAL_RELATIVE_ALT_INT if relative else FRAME_GLOBAL_INT
-        alt = H if relative else origin.alt_amsl_m + H
-
-        vehicles: list[_Vehicle] = []
-        for i, vp in enumerate(plan.vehicles):
-            try:
-                legs = tm.merge_legs(vp.cells, cell)
-            except ValueError as exc:
-                raise self._fail(f"vehicles[{i}].cells", str(exc)) from None
-            speeds = tm.leg_speeds(legs, opt.timing, plan.steps, step_s)
-            times = tm.waypoint_times(legs, speeds)
-            self._check_speeds(i, vp.id, legs, speeds, vmax, model, scenario)
-            cm = opt.corner_model
-            speeds = tm.compensate_corners(legs, speeds, cm, transit_v, model.min_speed_m_s, vmax, opt.timing)
-            late = 0.0
-            if cm != tm.NO_CORNER_LOSS:
-                late = float(tm.flown_times(legs, speeds, cm, transit_v)[-1] - times[-1])
-                if late > 0.5:
-                    self.warnings_.append(f"vehicle {vp.id}: corner compensation within {vmax:g} m/s leaves "
-                                          f"{late:.1f} s of predicted lateness at the end cell")
-            home_m, home_alt = homes[vp.id]
-            start_m = scenario.area.cell_centre_m(legs.cells[0])
-            dist = float(np.hypot(*(start_m - home_m)))
-            pre = H / model.climb_rate_m_s + _transit_time(dist, transit_v, model.accel_m_s2)
-            hlat, hlon = frame.to_int(home_m[0], home_m[1])
-            vehicles.append(_Vehicle(i, vp.id, legs, speeds, times, (int(hlat), int(hlon), home_alt), home_m, pre,
-                                     late))
-
-        w_m, h_m = scenario.area.extent_m
-        fm = opt.fence_margin_m
-        for v in vehicles:
-            if not (-fm <= v.home_m[0] <= w_m + fm and -fm <= v.home_m[1] <= h_m + fm):
-                self.warnings_.append(f"vehicle {v.vid}: home lies outside the inclusion fence (area + {fm:g} m): "
-                                      "the fence would be breached at take-off")
-        if opt.vehicle_type == "plane" and opt.finish == "land":
-            self.warnings_.append("plane: --finish land descends onto the end cell from the search altitude with no "
-                                  "approach leg; prefer --finish rtl or loiter and land from the ground station")
+        alt = scenario.flight.altitude_m if relative else origin.alt_amsl_m + scenario.flight.altitude_m
+        vehicles = [self._vehicle(i, vp, plan.steps, scenario, frame, homes[vp.id], transit_v)
+                    for i, vp in enumerate(plan.vehicles)]
+        self._check_homes(vehicles, scenario)
+        zones, fence_items = self._fence(plan, scenario, frame, vehicles)
         t0 = max(v.pre_s for v in vehicles) + opt.sync_margin_s
-        paths = [np.vstack([v.home_m, scenario.area.cell_centre_m(plan.vehicles[v.index].cells)]) for v in vehicles]
-
-        def describe(j: int, k: int) -> str:
-            v = vehicles[j]
-            if k == 0:
-                return f"vehicle {v.vid} on its transit from home to the start cell"
-            c = plan.vehicles[v.index].cells
-            return f"vehicle {v.vid} between steps {k} and {k + 1} ({c[k - 1].tolist()} -> {c[k].tolist()})"
-
-        zones, fwarn = fence_mod.fence_zones(scenario, paths, opt.fence_margin_m, opt.building_margin_m, describe)
-        self.warnings_.extend(fwarn)
-        fence_items = fence_mod.fence_items(zones, frame)
-
-        missions, arrivals = [], []
-        for v in vehicles:
-            vm = self._mission(v, scenario, frame, alt_frame, alt, transit_v, t0, start_at, fence_items)
-            if len(vm.mission) > opt.max_items:
-                raise self._fail(f"vehicles[{v.index}]",
-                                 f"vehicle {v.vid}: the mission needs {len(vm.mission)} items (home included), over "
-                                 f"the autopilot's limit --max-items {opt.max_items}; its path has "
-                                 f"{v.legs.count} legs (turns) and {vm.meta['speed_changes']} speed changes"
-                                 + ("; --timing arrival needs no speed changes" if opt.timing == "per-step" else ""))
-            missions.append(vm)
-            arrivals.append(vm.meta["arrival_mission_s"])
-        sep, sep_t, (a, b) = tm.min_separation([scenario.area.cell_centre_m(v.legs.cells) for v in vehicles],
-                                               [v.times for v in vehicles])
-        self.min_separation_m_ = sep
-        if len(vehicles) > 1 and sep < MIN_SEPARATION_CELLS * cell:
-            k = int(sep_t // step_s)
-            self.warnings_.append(f"UNSAFE: vehicles {vehicles[a].vid} and {vehicles[b].vid} come within {sep:.1f} m "
-                                  f"of each other {sep_t:.1f} s into the search (less than {MIN_SEPARATION_CELLS:g} "
-                                  f"cell; near steps {k + 1}-{k + 2}, e.g. crossing diagonals) on the mission's "
-                                  "timeline")
+        missions = [self._mission(v, scenario, frame, alt_frame, alt, transit_v, t0, start_at, fence_items)
+                    for v in vehicles]
+        self.min_separation_m_ = self._check_separation(vehicles, scenario)
         unsafe = [w for w in self.warnings_ if w.startswith("UNSAFE")]
         if opt.strict and unsafe:
             raise self._fail(None, f"--strict: {unsafe[0]}" + (f" (and {len(unsafe) - 1} more)" if len(unsafe) > 1
@@ -379,11 +328,96 @@ class MissionBuilder:
         self.missions_ = missions
         self.altitude_frame_ = "relative" if relative else "amsl"
         self.search_start_utc_ = opt.start_at
+        arrivals = [vm.meta["arrival_mission_s"] for vm in missions]
         self.arrival_spread_s_ = float(max(arrivals) - min(arrivals)) if start_at is None else 0.0
-        if self.arrival_spread_s_ > step_s:
+        if self.arrival_spread_s_ > scenario.step_s:
             raise self._fail(None, f"predicted arrivals spread {self.arrival_spread_s_:.2f} s, more than one "
-                                   f"control period ({step_s:g} s)")
+                                   f"control period ({scenario.step_s:g} s)")
         return self
+
+    def _homes(self, plan: Plan, scenario: Scenario, spec_of: dict[int, int],
+               frame: LocalFrame) -> dict[int, tuple[np.ndarray, float]]:
+        """{vehicle id: (home in local metres, home altitude AMSL)}: the given homes, else each start at the origin."""
+        homes = {}
+        for vp in plan.vehicles:
+            spec = scenario.vehicles[spec_of[vp.id]]
+            if self.options.homes and vp.id in self.options.homes:
+                lat, lon, alt = self.options.homes[vp.id]
+                hx, hy = frame.to_local(lat, lon)
+                homes[vp.id] = (np.array([float(hx), float(hy)]), float(alt))
+            else:
+                homes[vp.id] = (np.asarray(spec.start_m, dtype=float), float(scenario.area.origin.alt_amsl_m))
+        return homes
+
+    def _vehicle(self, i: int, vp: VehiclePath, steps: int, scenario: Scenario, frame: LocalFrame,
+                 home: tuple[np.ndarray, float], transit_v: float) -> _Vehicle:
+        """One vehicle's legs, leg speeds (corner-compensated), waypoint times and time before the search."""
+        opt, model = self.options, self.options.model
+        vmax = opt.max_speed
+        try:
+            legs = tm.merge_legs(vp.cells, scenario.area.cell_size_m)
+        except ValueError as exc:
+            raise self._fail(f"vehicles[{i}].cells", str(exc)) from None
+        speeds = tm.leg_speeds(legs, opt.timing, steps, scenario.step_s)
+        times = tm.waypoint_times(legs, speeds)
+        self._check_speeds(i, vp.id, legs, speeds, vmax, model, scenario)
+        cm = opt.corner_model
+        speeds = tm.compensate_corners(legs, speeds, cm, transit_v, model.min_speed_m_s, vmax, opt.timing)
+        late = 0.0
+        if cm != tm.NO_CORNER_LOSS:
+            late = float(tm.flown_times(legs, speeds, cm, transit_v)[-1] - times[-1])
+            if late > 0.5:
+                self.warnings_.append(f"vehicle {vp.id}: corner compensation within {vmax:g} m/s leaves "
+                                      f"{late:.1f} s of predicted lateness at the end cell")
+        home_m, home_alt = home
+        start_m = scenario.area.cell_centre_m(legs.cells[0])
+        dist = float(np.hypot(*(start_m - home_m)))
+        pre = scenario.flight.altitude_m / model.climb_rate_m_s + _transit_time(dist, transit_v, model.accel_m_s2)
+        hlat, hlon = frame.to_int(home_m[0], home_m[1])
+        return _Vehicle(i, vp.id, legs, speeds, times, (int(hlat), int(hlon), home_alt), home_m, pre, late)
+
+    def _check_homes(self, vehicles: list[_Vehicle], scenario: Scenario) -> None:
+        """Warn about homes outside the inclusion fence and a plane landing with no approach."""
+        opt = self.options
+        w_m, h_m = scenario.area.extent_m
+        fm = opt.fence_margin_m
+        for v in vehicles:
+            if not (-fm <= v.home_m[0] <= w_m + fm and -fm <= v.home_m[1] <= h_m + fm):
+                self.warnings_.append(f"vehicle {v.vid}: home lies outside the inclusion fence (area + {fm:g} m): "
+                                      "the fence would be breached at take-off")
+        if opt.vehicle_type == "plane" and opt.finish == "land":
+            self.warnings_.append("plane: --finish land descends onto the end cell from the search altitude with no "
+                                  "approach leg; prefer --finish rtl or loiter and land from the ground station")
+
+    def _fence(self, plan: Plan, scenario: Scenario, frame: LocalFrame,
+               vehicles: list[_Vehicle]) -> tuple[Any, tuple[MissionItem, ...]]:
+        """The fence zones around every path flown (home included) and their fence items."""
+        paths = [np.vstack([v.home_m, scenario.area.cell_centre_m(plan.vehicles[v.index].cells)]) for v in vehicles]
+
+        def describe(j: int, k: int) -> str:
+            v = vehicles[j]
+            if k == 0:
+                return f"vehicle {v.vid} on its transit from home to the start cell"
+            c = plan.vehicles[v.index].cells
+            return f"vehicle {v.vid} between steps {k} and {k + 1} ({c[k - 1].tolist()} -> {c[k].tolist()})"
+
+        zones, warnings = fence_mod.fence_zones(scenario, paths, self.options.fence_margin_m,
+                                                self.options.building_margin_m, describe)
+        self.warnings_.extend(warnings)
+        return zones, fence_mod.fence_items(zones, frame)
+
+    def _check_separation(self, vehicles: list[_Vehicle], scenario: Scenario) -> float:
+        """The closest predicted approach of two vehicles on the missions' timeline; UNSAFE below the planners'."""
+        cell = scenario.area.cell_size_m
+        sep, sep_t, (a, b) = tm.min_separation([scenario.area.cell_centre_m(v.legs.cells) for v in vehicles],
+                                               [v.times for v in vehicles])
+        if len(vehicles) > 1 and sep < MIN_SEPARATION_CELLS * cell:
+            k = int(sep_t // scenario.step_s)
+            self.warnings_.append(f"UNSAFE: vehicles {vehicles[a].vid} and {vehicles[b].vid} come within {sep:.1f} m "
+                                  f"of each other {sep_t:.1f} s into the search (less than {MIN_SEPARATION_CELLS:g} "
+                                  f"cell; near steps {k + 1}-{k + 2}, e.g. crossing diagonals) on the mission's "
+                                  "timeline")
+        return sep
 
     def _check_speeds(self, i: int, vid: int, legs: tm.Legs, speeds: np.ndarray, vmax: float, model: VehicleModel,
                       scenario: Scenario) -> None:
@@ -423,61 +457,87 @@ class MissionBuilder:
     def _mission(self, v: _Vehicle, scenario: Scenario, frame: LocalFrame, alt_frame: int, alt: float,
                  transit_v: float, t0: float, start_at: tuple[int, int, int] | None,
                  fence_items: tuple[MissionItem, ...]) -> VehicleMission:
-        opt, model = self.options, self.options.model
+        """One vehicle's mission (module docstring), checked against the turn limit and ``max_items``."""
+        opt = self.options
         H = scenario.flight.altitude_m
         wp_m = scenario.area.cell_centre_m(v.legs.cells)
         lat, lon = frame.to_int(wp_m[:, 0], wp_m[:, 1])
-        hlat, hlon, halt = v.home
-        t_takeoff = H / model.climb_rate_m_s
         hold = 0.0 if start_at else float(max(round(t0 - v.pre_s), 0))
         search_start = v.pre_s + hold  # mission clock (s after MISSION_START), loiter mode
-        rel = (lambda t: t - search_start) if start_at is None else (lambda t: None)
+        items = _Timeline(None if start_at else search_start)
+        first = self._start_items(items, v, H, alt_frame, alt, transit_v, hold, (int(lat[0]), int(lon[0])), start_at)
+        last, changes = self._search_items(items, v, alt_frame, alt, lat, lon, transit_v)
+        self._finish_item(items, v, H, alt_frame, alt, (int(lat[-1]), int(lon[-1])), wp_m[-1], transit_v)
+        load = self._check_turns(v)
+        meta = self._meta(v, scenario, transit_v, hold, search_start, start_at, changes, load)
+        rally = fence_mod.rally_items(wp_m[-1:], frame, H + scenario.area.origin.alt_amsl_m - v.home[2])
+        vm = VehicleMission(vehicle_id=v.vid, mission=tuple(items.items), fence=fence_items, rally=rally,
+                            vehicle_type=opt.vehicle_type, cruise_speed_m_s=float(transit_v),
+                            timeline_s=tuple(items.times), search_seq=(first, last), meta=meta)
+        if len(vm.mission) > opt.max_items:
+            raise self._fail(f"vehicles[{v.index}]",
+                             f"vehicle {v.vid}: the mission needs {len(vm.mission)} items (home included), over "
+                             f"the autopilot's limit --max-items {opt.max_items}; its path has "
+                             f"{v.legs.count} legs (turns) and {changes} speed changes"
+                             + ("; --timing arrival needs no speed changes" if opt.timing == "per-step" else ""))
+        return vm
 
-        items: list[MissionItem] = []
-        times: list[float | None] = []
+    def _speed_item(self, speed_m_s: float) -> MissionItem:
+        return MissionItem(CMD_DO_CHANGE_SPEED, FRAME_MISSION, param1=float(self.options.model.speed_type),
+                           param2=round(float(speed_m_s), 3), param3=-1.0)
 
-        def add(item: MissionItem, t: float | None) -> int:
-            items.append(item)
-            times.append(None if t is None else float(t))
-            return len(items) - 1
-
-        def speed_item(s: float) -> MissionItem:
-            return MissionItem(CMD_DO_CHANGE_SPEED, FRAME_MISSION, param1=float(model.speed_type),
-                               param2=round(float(s), 3), param3=-1.0)
-
-        add(MissionItem(CMD_NAV_WAYPOINT, FRAME_GLOBAL, x=hlat, y=hlon, z=halt), None)
-        add(MissionItem(CMD_NAV_TAKEOFF, alt_frame, param1=model.takeoff_pitch_deg, x=hlat, y=hlon, z=alt),
-            rel(t_takeoff))
-        add(speed_item(transit_v), rel(t_takeoff))
-        sx, sy = int(lat[0]), int(lon[0])
+    def _start_items(self, items: _Timeline, v: _Vehicle, H: float, alt_frame: int, alt: float, transit_v: float,
+                     hold: float, start_xy: tuple[int, int], start_at: tuple[int, int, int] | None) -> int:
+        """Home, take-off, transit speed and the synchronised start; returns the seq of the start item."""
+        model = self.options.model
+        hlat, hlon, halt = v.home
+        t_takeoff = H / model.climb_rate_m_s
+        items.add(MissionItem(CMD_NAV_WAYPOINT, FRAME_GLOBAL, x=hlat, y=hlon, z=halt), None)
+        items.add_mission_time(MissionItem(CMD_NAV_TAKEOFF, alt_frame, param1=model.takeoff_pitch_deg, x=hlat, y=hlon,
+                                           z=alt), t_takeoff)
+        items.add_mission_time(self._speed_item(transit_v), t_takeoff)
+        sx, sy = start_xy
         if start_at is None:
-            first = add(MissionItem(CMD_NAV_LOITER_TIME, alt_frame, param1=hold, x=sx, y=sy, z=alt), 0.0)
-        else:
-            add(MissionItem(CMD_NAV_WAYPOINT, alt_frame, x=sx, y=sy, z=alt), None)
-            h, m, s = start_at
-            first = add(MissionItem(CMD_NAV_DELAY, FRAME_MISSION, param1=-1.0, param2=float(h), param3=float(m),
-                                    param4=float(s)), 0.0)
+            return items.add(MissionItem(CMD_NAV_LOITER_TIME, alt_frame, param1=hold, x=sx, y=sy, z=alt), 0.0)
+        items.add(MissionItem(CMD_NAV_WAYPOINT, alt_frame, x=sx, y=sy, z=alt), None)
+        h, m, s = start_at
+        return items.add(MissionItem(CMD_NAV_DELAY, FRAME_MISSION, param1=-1.0, param2=float(h), param3=float(m),
+                                     param4=float(s)), 0.0)
+
+    def _search_items(self, items: _Timeline, v: _Vehicle, alt_frame: int, alt: float, lat: np.ndarray,
+                      lon: np.ndarray, transit_v: float) -> tuple[int, int]:
+        """One waypoint per leg, a speed change where the leg speed changes; returns (end-cell seq, speed changes)."""
         current = transit_v
         changes = 0
+        last = -1
         for k in range(v.legs.count):  # one item (or two) per leg: the mission is a list of items
             s = float(v.speeds[k])
             if abs(s - current) > SPEED_CHANGE_TOLERANCE_M_S:
-                add(speed_item(s), float(v.times[k]))
+                items.add(self._speed_item(s), float(v.times[k]))
                 current = s
                 changes += 1
-            last = add(MissionItem(CMD_NAV_WAYPOINT, alt_frame, x=int(lat[k + 1]), y=int(lon[k + 1]), z=alt),
-                       float(v.times[k + 1]))
-        arrival = float(v.times[-1])
-        ex, ey = int(lat[-1]), int(lon[-1])
-        if opt.finish == "land":
-            add(MissionItem(CMD_NAV_LAND, alt_frame, x=ex, y=ey, z=0.0), arrival + H / model.descent_rate_m_s)
-        elif opt.finish == "loiter":
-            add(MissionItem(CMD_NAV_LOITER_UNLIM, alt_frame, x=ex, y=ey, z=alt), None)
-        else:
-            back = float(np.hypot(*(wp_m[-1] - v.home_m)))
-            add(MissionItem(CMD_NAV_RETURN_TO_LAUNCH, FRAME_MISSION),
-                arrival + _transit_time(back, transit_v, model.accel_m_s2) + H / model.descent_rate_m_s)
+            last = items.add(MissionItem(CMD_NAV_WAYPOINT, alt_frame, x=int(lat[k + 1]), y=int(lon[k + 1]), z=alt),
+                             float(v.times[k + 1]))
+        return last, changes
 
+    def _finish_item(self, items: _Timeline, v: _Vehicle, H: float, alt_frame: int, alt: float,
+                     end_xy: tuple[int, int], end_m: np.ndarray, transit_v: float) -> None:
+        """Land on, loiter over or return from the end cell (``--finish``)."""
+        opt, model = self.options, self.options.model
+        arrival = float(v.times[-1])
+        ex, ey = end_xy
+        if opt.finish == "land":
+            items.add(MissionItem(CMD_NAV_LAND, alt_frame, x=ex, y=ey, z=0.0), arrival + H / model.descent_rate_m_s)
+        elif opt.finish == "loiter":
+            items.add(MissionItem(CMD_NAV_LOITER_UNLIM, alt_frame, x=ex, y=ey, z=alt), None)
+        else:
+            back = float(np.hypot(*(end_m - v.home_m)))
+            items.add(MissionItem(CMD_NAV_RETURN_TO_LAUNCH, FRAME_MISSION),
+                      arrival + _transit_time(back, transit_v, model.accel_m_s2) + H / model.descent_rate_m_s)
+
+    def _check_turns(self, v: _Vehicle) -> tm.TurnLoad:
+        """The turns' load; MissionBuildError when a 45-deg turn needs more lean or bank than the vehicle has."""
+        model = self.options.model
         load = tm.turn_load(v.legs, v.speeds)
         limit = tm.GRAVITY_M_S2 * math.tan(math.radians(model.max_tilt_deg))
         if load.max_lateral_accel_m_s2 > limit:
@@ -485,9 +545,16 @@ class MissionBuilder:
                              f"vehicle {v.vid}: a 45-deg turn needs {load.max_lateral_accel_m_s2:.2f} m/s^2 lateral "
                              f"acceleration (radius {load.min_radius_m:.1f} m), more than the {model.name}'s "
                              f"{limit:.2f} m/s^2 ({model.max_tilt_deg:g} deg); lower the speed")
-        rally = fence_mod.rally_items(wp_m[-1:], frame, H + scenario.area.origin.alt_amsl_m - halt)
+        return load
+
+    def _meta(self, v: _Vehicle, scenario: Scenario, transit_v: float, hold: float, search_start: float,
+              start_at: tuple[int, int, int] | None, changes: int, load: tm.TurnLoad) -> dict[str, Any]:
+        """The mission's ``meta``: timing, speeds, turns, predictions, recommended parameters."""
+        opt, model = self.options, self.options.model
+        H = scenario.flight.altitude_m
+        arrival = float(v.times[-1])
         top = float(v.speeds.max()) if v.speeds.size else transit_v
-        meta = {
+        return {
             "timing": opt.timing, "finish": opt.finish, "step_s": scenario.step_s,
             "hold_s": hold, "pre_search_s": None if start_at else round(v.pre_s, 3),
             "search_start_mission_s": None if start_at else round(search_start, 3),
@@ -503,11 +570,9 @@ class MissionBuilder:
             **self._predicted(v, scenario, transit_v),
             "nav_params": recommended_nav_params(opt, transit_v, max(top, transit_v), load.min_radius_m),
             "fence_params": {"FENCE_TYPE": FENCE_TYPE_ALT_MAX_POLYGON,
-                             "FENCE_ALT_MAX": round(H + scenario.area.origin.alt_amsl_m - halt + FENCE_ALT_MARGIN_M, 1)},
+                             "FENCE_ALT_MAX": round(H + scenario.area.origin.alt_amsl_m - v.home[2]
+                                                    + FENCE_ALT_MARGIN_M, 1)},
         }
-        return VehicleMission(vehicle_id=v.vid, mission=tuple(items), fence=fence_items, rally=rally,
-                              vehicle_type=opt.vehicle_type, cruise_speed_m_s=float(transit_v),
-                              timeline_s=tuple(times), search_seq=(first, last), meta=meta)
 
 
 def build_missions(plan: Plan, scenario: Scenario, options: MissionOptions | None = None,

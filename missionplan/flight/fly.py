@@ -9,10 +9,12 @@ The API the ``missionplan fly`` and ``missionplan demo`` commands call::
     report.summary()
 
 Steps: open one :class:`sitl.mavlink.link.Link` per distinct URL (vehicles sharing a
-URL are told apart by system id); attach the :class:`sitl.gcs.monitor.FlightMonitor`
-(it records the ``.tlog`` from the first packet, the upload included); upload
-and verify every vehicle concurrently (:class:`sitl.gcs.fleet_upload.FleetUploader`; a
-failed vehicle is named, left on the ground and the others fly); arm and start
+URL are told apart by system id; :class:`sitl.gcs.connections.FleetLinks`); attach the
+:class:`sitl.gcs.monitor.FlightMonitor` (it records the ``.tlog`` from the first packet,
+the upload included) and ask for its streams (:data:`sitl.gcs.streams.FLIGHT_STREAMS_HZ`);
+upload and verify every vehicle concurrently (:class:`sitl.gcs.fleet_upload.FleetUploader`;
+a failed vehicle is named, left on the ground and the others fly); set the exporter's
+navigation parameters; arm and start
 the verified ones together (:func:`sitl.gcs.fleet_start.start_fleet`); run the time
 keeper (:mod:`sitl.gcs.timekeeping`) and the live view until every started vehicle
 has finished its search, is lost, or the flight's time limit passes; then build
@@ -37,10 +39,12 @@ from missionplan.export.mission import VehicleMission
 from missionplan.core.plan import Plan
 from missionplan.core.scenario import Scenario
 
-from sitl.mavlink.link import VEHICLE_WAIT_S, Link, LinkError, VehicleLink
+from sitl.mavlink.link import VEHICLE_WAIT_S, LinkError, VehicleLink
+from sitl.gcs.connections import FleetLinks
 from sitl.gcs.monitor import HEARTBEAT_TIMEOUT_S, FlightMonitor, LiveView
 from sitl.gcs.report import FlightReport, build_report
 from sitl.gcs.fleet_start import ARM_TIMEOUT_S, start_fleet
+from sitl.gcs.streams import request_streams
 from sitl.gcs.timekeeping import MODES, make_keeper
 
 FLIGHT_TIME_FACTOR = 2.0
@@ -102,29 +106,6 @@ class FlightError(Exception):
     """The flight could not be run at all (no vehicle reachable, nothing verified)."""
 
 
-def _open_vehicles(connections: Mapping[int, str | VehicleLink], options: FlyOptions,
-                   progress: Callable[[str], None]) -> tuple[dict[int, VehicleLink], list[Link], dict[int, str]]:
-    links: dict[str, Link] = {}
-    vehicles: dict[int, VehicleLink] = {}
-    errors: dict[int, str] = {}
-    for vid, conn in connections.items():
-        if isinstance(conn, VehicleLink):
-            vehicles[vid] = conn
-            continue
-        try:
-            link = links.get(conn)
-            if link is None:
-                link = links[conn] = Link(conn, signing_key=options.signing_key).open()
-            shared = sum(1 for c in connections.values() if c == conn) > 1
-            v = link.wait_vehicle(vid if shared else None, options.vehicle_wait_s)
-            vehicles[vid] = link.vehicle(vid) if vid in link.vehicles else v
-            progress(f"vehicle {vid}: connected on {conn} (system {vehicles[vid].system_id})")
-        except LinkError as exc:
-            errors[vid] = str(exc)
-            progress(f"vehicle {vid}: {exc}")
-    return vehicles, list(links.values()), errors
-
-
 def fly_missions(plan: Plan, scenario: Scenario, missions: Mapping[int, VehicleMission],
                  connections: Mapping[int, str | VehicleLink], options: FlyOptions | None = None,
                  progress: Callable[[str], None] | None = None) -> FlightReport:
@@ -132,77 +113,30 @@ def fly_missions(plan: Plan, scenario: Scenario, missions: Mapping[int, VehicleM
     options = options or FlyOptions()
     say = progress or (lambda text: None)
     frame = LocalFrame(scenario.area.origin)
-    if options.clock == "plan":  # keep the plan's own clock: cell k at k * step_s (module docstring)
-        from sitl.gcs.schedule import plan_clock
-
-        ids = {v.id for v in plan.vehicles}
-        missions = {vid: plan_clock(vm, plan.vehicle(vid).cells, scenario.step_s, scenario.area.cell_size_m, frame)
-                    if vid in ids else vm for vid, vm in missions.items()}
-    else:
-        missions = dict(missions)
-    vehicles, links, conn_errors = _open_vehicles({vid: connections[vid] for vid in missions if vid in connections},
-                                                  options, say)
-    for vid in missions:
-        if vid not in connections:
-            conn_errors[vid] = f"vehicle {vid}: no connection given"
+    missions = _missions_to_keep(plan, scenario, missions, options.clock, frame)
+    links = FleetLinks({vid: connections[vid] for vid in missions if vid in connections},
+                       signing_key=options.signing_key, vehicle_wait_s=options.vehicle_wait_s)
+    vehicles, uploads = _open_vehicles(links, missions, say)
     lost_cbs = [options.on_lost] if options.on_lost else []
     monitor = FlightMonitor(missions, frame, tlog=options.tlog, heartbeat_timeout_s=options.heartbeat_timeout_s,
                             on_lost=lost_cbs + [lambda vid: say(f"vehicle {vid}: heartbeat lost")])
     keeper = None
     replanner = None
-    uploads: dict[int, dict] = {vid: {"ok": False, "error": err} for vid, err in conn_errors.items()}
     try:
         for vid, v in vehicles.items():
             monitor.attach(vid, v)
-        _request_telemetry(vehicles, missions)
-        # upload and verify
-        ready = dict(vehicles)
-        if options.upload and vehicles:
-            from sitl.gcs.fleet_upload import FleetUploader
-
-            up = FleetUploader(vehicles, verify=options.verify, retries=options.retries, pipeline=options.pipeline,
-                               on_event=lambda vid, text: say(f"vehicle {vid}: {text}"))
-            for res in up.upload([missions[vid] for vid in vehicles]):
-                uploads[res.vehicle_id] = {
-                    "ok": res.ok, "error": res.error, "elapsed_s": round(res.elapsed_s, 3),
-                    "verified": bool(res.ok and options.verify and all(r.verified != "ack" for r in res.reports)),
-                    "items": {("mission", "fence", "rally")[r.mission_type]: r.n_items for r in res.reports},
-                }
-                if not res.ok:
-                    ready.pop(res.vehicle_id, None)
-        else:
-            for vid in vehicles:
-                uploads[vid] = {"ok": True, "verified": False, "skipped": True}
+        request_streams(vehicles, {vid: missions[vid].vehicle_type for vid in vehicles})
+        ready = _upload(vehicles, missions, options, uploads, say)
         if options.set_nav_params:
             _set_nav_params(ready, missions, uploads, say, options.nav_params)
         if not ready:
             raise FlightError("no vehicle has a verified mission: " +
                               "; ".join(f"vehicle {vid}: {u.get('error')}" for vid, u in sorted(uploads.items())))
-        # start together
-        say(f"arming and starting {len(ready)} vehicle(s)")
-        started = start_fleet(ready, missions, arm_timeout_s=options.arm_timeout_s, start_at=options.start_at)
-        for vid, r in started.items():
-            uploads.setdefault(vid, {})["started"] = r.ok
-            if not r.ok:
-                say(r.message)
-                ready.pop(vid, None)
-        if not ready:
-            raise FlightError("no vehicle started: " + "; ".join(r.message for r in started.values()))
-        if options.timekeeping == "speed" and any(
-                sum(it.command == CMD_DO_CHANGE_SPEED for it in missions[v].mission) > 2 for v in ready):
-            say("note: the missions change speed at their corners (--timing per-step); ArduCopter applies "
-                "speed-ups late and every speed item resets the time keeper's, so 'speed' keeps the plan's clock "
-                "better with missions exported with --timing arrival")
+        ready = _start(ready, missions, options, uploads, say)
         keeper = make_keeper(options.timekeeping, monitor, ready, **options.keeper_options)
         if keeper is not None:
             keeper.start()
-        if options.replan or options.obstacles:
-            from missionplan.flight.replanner import REPLAN_METHODS, InFlightReplanner
-
-            replanner = InFlightReplanner(plan, scenario, monitor, ready, mission_options=options.mission_options,
-                                          keeper=keeper, methods=options.replan_methods or REPLAN_METHODS, say=say)
-            if options.replan:
-                monitor.on_lost.append(replanner.on_lost)
+        replanner = _replanner(plan, scenario, monitor, ready, keeper, options, say)
         _watch(monitor, ready, missions, options, say, replanner)
     finally:
         if replanner is not None:
@@ -210,9 +144,105 @@ def fly_missions(plan: Plan, scenario: Scenario, missions: Mapping[int, VehicleM
         if keeper is not None:
             keeper.stop()
         monitor.close()
-        for link in links:
-            link.close()
-    tracks = monitor.tracks()
+        links.close()
+    return _report(plan, scenario, missions, monitor.tracks(), uploads, keeper, replanner, options, say)
+
+
+def _missions_to_keep(plan: Plan, scenario: Scenario, missions: Mapping[int, VehicleMission], clock: str,
+                      frame: LocalFrame) -> dict[int, VehicleMission]:
+    """The missions with the timeline the flight keeps and is judged by (``FlyOptions.clock``)."""
+    if clock != "plan":
+        return dict(missions)
+    from sitl.gcs.schedule import plan_clock
+
+    # keep the plan's own clock: cell k at k * step_s (module docstring)
+    ids = {v.id for v in plan.vehicles}
+    return {vid: plan_clock(vm, plan.vehicle(vid).cells, scenario.step_s, scenario.area.cell_size_m, frame)
+            if vid in ids else vm for vid, vm in missions.items()}
+
+
+def _open_vehicles(links: FleetLinks, missions: Mapping[int, VehicleMission],
+                   say: Callable[[str], None]) -> tuple[dict[int, VehicleLink], dict[int, dict]]:
+    """Find every connected vehicle, one after the other; returns them and the upload records of the others."""
+    vehicles: dict[int, VehicleLink] = {}
+    errors: dict[int, str] = {}
+    for vid, conn in links.connections.items():
+        try:
+            vehicles[vid] = links.vehicle(vid)
+        except LinkError as exc:
+            errors[vid] = str(exc)
+            say(f"vehicle {vid}: {exc}")
+            continue
+        if not isinstance(conn, VehicleLink):
+            say(f"vehicle {vid}: connected on {conn} (system {vehicles[vid].system_id})")
+    for vid in missions:
+        if vid not in links.connections:
+            errors[vid] = f"vehicle {vid}: no connection given"
+    return vehicles, {vid: {"ok": False, "error": err} for vid, err in errors.items()}
+
+
+def _upload(vehicles: dict[int, VehicleLink], missions: Mapping[int, VehicleMission], options: FlyOptions,
+            uploads: dict[int, dict], say: Callable[[str], None]) -> dict[int, VehicleLink]:
+    """Upload and verify the missions concurrently (``uploads`` records each); returns the vehicles that hold theirs."""
+    if not options.upload or not vehicles:
+        for vid in vehicles:
+            uploads[vid] = {"ok": True, "verified": False, "skipped": True}
+        return dict(vehicles)
+    from sitl.gcs.fleet_upload import FleetUploader
+    from sitl.gcs.transfer import MISSION_TYPE_NAMES
+
+    ready = dict(vehicles)
+    up = FleetUploader(vehicles, verify=options.verify, retries=options.retries, pipeline=options.pipeline,
+                       on_event=lambda vid, text: say(f"vehicle {vid}: {text}"))
+    for res in up.upload([missions[vid] for vid in vehicles]):
+        uploads[res.vehicle_id] = {
+            "ok": res.ok, "error": res.error, "elapsed_s": round(res.elapsed_s, 3),
+            "verified": bool(res.ok and options.verify and all(r.verified != "ack" for r in res.reports)),
+            "items": {MISSION_TYPE_NAMES[r.mission_type]: r.n_items for r in res.reports},
+        }
+        if not res.ok:
+            ready.pop(res.vehicle_id, None)
+    return ready
+
+
+def _start(ready: dict[int, VehicleLink], missions: Mapping[int, VehicleMission], options: FlyOptions,
+           uploads: dict[int, dict], say: Callable[[str], None]) -> dict[int, VehicleLink]:
+    """Arm and start the vehicles together; returns those started (FlightError when none)."""
+    say(f"arming and starting {len(ready)} vehicle(s)")
+    started = start_fleet(ready, missions, arm_timeout_s=options.arm_timeout_s, start_at=options.start_at)
+    ready = dict(ready)
+    for vid, r in started.items():
+        uploads.setdefault(vid, {})["started"] = r.ok
+        if not r.ok:
+            say(r.message)
+            ready.pop(vid, None)
+    if not ready:
+        raise FlightError("no vehicle started: " + "; ".join(r.message for r in started.values()))
+    if options.timekeeping == "speed" and any(
+            sum(it.command == CMD_DO_CHANGE_SPEED for it in missions[v].mission) > 2 for v in ready):
+        say("note: the missions change speed at their corners (--timing per-step); ArduCopter applies "
+            "speed-ups late and every speed item resets the time keeper's, so 'speed' keeps the plan's clock "
+            "better with missions exported with --timing arrival")
+    return ready
+
+
+def _replanner(plan: Plan, scenario: Scenario, monitor: FlightMonitor, ready: dict[int, VehicleLink], keeper,
+               options: FlyOptions, say: Callable[[str], None]):
+    """The in-flight re-planner when the flight re-plans (lost vehicles, new obstacles), else None."""
+    if not (options.replan or options.obstacles):
+        return None
+    from missionplan.flight.replanner import REPLAN_METHODS, InFlightReplanner
+
+    replanner = InFlightReplanner(plan, scenario, monitor, ready, mission_options=options.mission_options,
+                                  keeper=keeper, methods=options.replan_methods or REPLAN_METHODS, say=say)
+    if options.replan:
+        monitor.on_lost.append(replanner.on_lost)
+    return replanner
+
+
+def _report(plan: Plan, scenario: Scenario, missions: dict[int, VehicleMission], tracks: dict, uploads: dict,
+            keeper, replanner, options: FlyOptions, say: Callable[[str], None]) -> FlightReport:
+    """Judge the flight; write the report JSON (and its figures) when asked."""
     verified = all(u.get("ok") and (u.get("verified") or not options.verify) for u in uploads.values()) \
         and len(uploads) == len(missions)
     extra = {"timekeeping_commands": len(getattr(keeper, "commands_", ()) or ()) if keeper else 0,
@@ -233,33 +263,6 @@ def fly_missions(plan: Plan, scenario: Scenario, missions: Mapping[int, VehicleM
             for p in write_report_figures(report, scenario, path):
                 say(f"figure written to {p}")
     return report
-
-
-TELEMETRY_RATES_HZ = {33: 10.0, 42: 2.0}
-"""Streams the monitor asks for (MAV_CMD_SET_MESSAGE_INTERVAL, vehicle clock): GLOBAL_POSITION_INT,
-MISSION_CURRENT. ArduPilot streams a serial port's telemetry only at its SRn_ rates, which may be 0."""
-
-
-def _request_telemetry(vehicles: dict, missions: Mapping[int, VehicleMission]) -> None:
-    """Ask every vehicle for the monitor's streams (concurrently; a vehicle that refuses keeps its own rates)."""
-    import threading
-
-    from sitl.gcs.command_client import CommandClient, CommandFailed
-
-    def one(vid: int) -> None:
-        cmd = CommandClient(vehicles[vid], vehicle_type=missions[vid].vehicle_type if vid in missions else "copter",
-                            retries=2)
-        for msg_id, hz in TELEMETRY_RATES_HZ.items():
-            try:
-                cmd.set_message_interval(msg_id, hz)
-            except CommandFailed:
-                pass
-
-    threads = [threading.Thread(target=one, args=(vid,), daemon=True) for vid in vehicles]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
 
 
 def _set_nav_params(ready: dict, missions: Mapping[int, VehicleMission], uploads: dict,

@@ -3,10 +3,8 @@
 Each vehicle's mission (then fence and rally, if any) goes up in its own
 thread through :class:`sitl.gcs.transfer.MissionClient`; a failure names the
 vehicle and the item and does not stop the others. Connections map vehicle id
-to URL (``{1: "udpout:127.0.0.1:14561", 2: ...}``); vehicles sharing one URL
-share one :class:`sitl.mavlink.link.Link` and are told apart by system id (= vehicle
-id); a vehicle alone on its URL is whichever autopilot heartbeats there
-(ArduPilot SITL instances are all system id 1 unless told otherwise).
+to URL (``{1: "udpout:127.0.0.1:14561", 2: ...}``), one link per URL
+(:class:`sitl.gcs.connections.FleetLinks`).
 
     up = FleetUploader({1: "udpout:127.0.0.1:14561"}, verify=True, retries=2)
     results = up.upload(missions)          # list[VehicleUploadResult], one per mission
@@ -15,7 +13,6 @@ id); a vehicle alone on its URL is whichever autopilot heartbeats there
 
 from __future__ import annotations
 
-import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -24,7 +21,9 @@ from typing import Callable, Mapping, Sequence
 from missionplan.export.mission import VehicleMission
 
 from sitl.mavlink.link import VEHICLE_WAIT_S, Link, LinkError, VehicleLink
-from sitl.gcs.transfer import DEFAULT_UPLOAD_RETRIES, MISSION_TYPE_MISSION, MissionClient, TransferError, TransferReport
+from sitl.gcs.connections import FleetLinks, wait_for_vehicle
+from sitl.gcs.transfer import (DEFAULT_UPLOAD_RETRIES, MISSION_TYPE_MISSION, MISSION_TYPE_NAMES, MissionClient,
+                                TransferError, TransferReport)
 
 ABORT_HELD_WAIT_S = 12.0
 """After an aborted upload, how long to keep asking what the vehicle holds (ArduPilot gives up on the cut
@@ -45,7 +44,7 @@ class VehicleUploadResult:
         """One line for the terminal."""
         if not self.ok:
             return f"vehicle {self.vehicle_id}: FAILED: {self.error}"
-        parts = [f"{r.n_items} {('mission', 'fence', 'rally')[r.mission_type]} items" for r in self.reports]
+        parts = [f"{r.n_items} {MISSION_TYPE_NAMES[r.mission_type]} items" for r in self.reports]
         att = max((r.attempts for r in self.reports), default=1)
         ver = "verified" if all(r.verified != "ack" for r in self.reports) else "not verified"
         return (f"vehicle {self.vehicle_id}: ok: {', '.join(parts)} in {self.elapsed_s:.2f} s, {ver}"
@@ -74,22 +73,7 @@ class FleetUploader:
         self.vehicle_wait_s = vehicle_wait_s
         self.on_event = on_event or (lambda vid, text: None)
         self.vehicle_type = vehicle_type
-        self._links: dict[str, Link] = {}
-        self._lock = threading.Lock()
-
-    def _vehicle(self, vid: int) -> VehicleLink:
-        conn = self.connections[vid]
-        if isinstance(conn, VehicleLink):
-            return conn
-        with self._lock:
-            link = self._links.get(conn)
-            if link is None:
-                link = self._links[conn] = Link(conn, signing_key=self.signing_key).open()
-        shared = sum(1 for c in self.connections.values() if c == conn) > 1
-        if shared:
-            return link.wait_vehicle(vid, self.vehicle_wait_s)
-        v = link.wait_vehicle(None, self.vehicle_wait_s)
-        return link.vehicle(vid) if vid in link.vehicles else v
+        self._links = FleetLinks(self.connections, signing_key, vehicle_wait_s)
 
     def _one(self, vm: VehicleMission) -> VehicleUploadResult:
         vid = vm.vehicle_id
@@ -97,7 +81,7 @@ class FleetUploader:
         try:
             if vid not in self.connections:
                 raise LinkError(f"no --connect given for vehicle {vid}")
-            v = self._vehicle(vid)
+            v = self._links.vehicle(vid)
             client = MissionClient(v, retries=self.retries, vehicle_type=self.vehicle_type or vm.vehicle_type,
                                    pipeline=self.pipeline)
             self.on_event(vid, f"uploading {len(vm.mission)} mission items to system {v.system_id}")
@@ -149,8 +133,8 @@ class FleetUploader:
         deadline = time.monotonic() + ABORT_HELD_WAIT_S
         try:
             with Link(conn, signing_key=self.signing_key) as link:
-                shared = sum(1 for c in self.connections.values() if c == conn) > 1
-                v = link.wait_vehicle(vm.vehicle_id if shared else None, min(self.vehicle_wait_s, ABORT_HELD_WAIT_S))
+                v = wait_for_vehicle(link, vm.vehicle_id, self._links.shared(vm.vehicle_id),
+                                     min(self.vehicle_wait_s, ABORT_HELD_WAIT_S))
                 client = MissionClient(v, vehicle_type=self.vehicle_type or vm.vehicle_type)
                 while True:
                     held, note = client._held(MISSION_TYPE_MISSION, vm.mission)
@@ -165,10 +149,7 @@ class FleetUploader:
 
     def close(self) -> None:
         """Close the links this uploader opened."""
-        with self._lock:
-            for link in self._links.values():
-                link.close()
-            self._links.clear()
+        self._links.close()
 
 
 def upload_missions(missions: Sequence[VehicleMission], connections: Mapping[int, str | VehicleLink],

@@ -11,8 +11,10 @@ import pytest
 from missionplan.core.errors import InputError
 from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, FRAME_GLOBAL, MissionItem, deg_to_int
 from missionplan.export.mission import VehicleMission
-from sitl.launch import ardupilot_sitl as ap
-from sitl.launch.ardupilot_sitl import ArduPilotSITL, SITLHome, SITLInputError
+from sitl.launch import locate, parameters
+from sitl.launch.ardupilot_sitl import ArduPilotSITL
+from sitl.launch.errors import SITLInputError
+from sitl.launch.parameters import SITLHome
 from helpers.paths import FAKE_ARDUCOPTER
 
 FAKE = FAKE_ARDUCOPTER
@@ -27,8 +29,8 @@ def parm(tmp_path):
 
 @pytest.fixture
 def clean_env(monkeypatch):
-    monkeypatch.delenv(ap.BINARY_ENV, raising=False)
-    monkeypatch.delenv(ap.DEFAULTS_ENV, raising=False)
+    monkeypatch.delenv(locate.BINARY_ENV, raising=False)
+    monkeypatch.delenv(locate.DEFAULTS_ENV, raising=False)
     return monkeypatch
 
 
@@ -67,8 +69,8 @@ def test_command_line_plane_udp_and_no_wipe(parm):
 
 
 def test_ports_of_instances():
-    assert ap.instance_ports(0) == (5760, 5762, 5763)
-    assert ap.instance_ports(2) == (5780, 5782, 5783)
+    assert locate.instance_ports(0) == (5760, 5762, 5763)
+    assert locate.instance_ports(2) == (5780, 5782, 5783)
 
 
 @pytest.mark.parametrize("bad", [
@@ -85,36 +87,36 @@ def test_bad_arguments(parm, bad):
 
 
 def test_mission_params_for_planned_speed():
-    slow = ap.mission_params("copter", 5.0)
+    slow = parameters.mission_params("copter", 5.0)
     assert slow == {"WPNAV_SPEED": 500}  # stock ANGLE_MAX (30 deg) reaches ~10.3 m/s
-    fast = ap.mission_params("copter", 15.0)
+    fast = parameters.mission_params("copter", 15.0)
     assert fast["WPNAV_SPEED"] == 1500 and 4500 <= fast["ANGLE_MAX"] <= 7000  # notes: 45 deg flew 15 m/s
-    angles = [ap.mission_params("copter", v).get("ANGLE_MAX", 3000) for v in (8, 10, 12, 15, 20, 40)]
+    angles = [parameters.mission_params("copter", v).get("ANGLE_MAX", 3000) for v in (8, 10, 12, 15, 20, 40)]
     assert angles == sorted(angles) and angles[-1] == 7000
-    assert ap.mission_params("plane", 18.0) == {"AIRSPEED_CRUISE": 18.0}
-    assert ap.mission_params("plane", 30.0)["AIRSPEED_MAX"] > 30.0
-    assert ap.mission_params("copter", None) == {}
+    assert parameters.mission_params("plane", 18.0) == {"AIRSPEED_CRUISE": 18.0}
+    assert parameters.mission_params("plane", 30.0)["AIRSPEED_MAX"] > 30.0
+    assert parameters.mission_params("copter", None) == {}
     with pytest.raises(ValueError):
-        ap.mission_params("copter", -1.0)
+        parameters.mission_params("copter", -1.0)
     with pytest.raises(ValueError):
-        ap.mission_params("copter", math.nan)
+        parameters.mission_params("copter", math.nan)
 
 
 def test_params_file_text_and_overrides(parm):
     s = ArduPilotSITL(FAKE, parm, [(1, 0, 0, 0, 0)], speed_m_s=12.0, extra_params={"ANGLE_MAX": 3500, "RTL_ALT": 4000})
     params = s.params()
     assert params["WPNAV_SPEED"] == 1200 and params["ANGLE_MAX"] == 3500 and params["RTL_ALT"] == 4000
-    text = ap.format_parm({"WPNAV_SPEED": 1200, "SIM_WIND_SPD": 2.5})
+    text = parameters.format_parm({"WPNAV_SPEED": 1200, "SIM_WIND_SPD": 2.5})
     assert "WPNAV_SPEED 1200\n" in text and "SIM_WIND_SPD 2.5\n" in text
     with pytest.raises(ValueError):
-        ap.format_parm({"BAD NAME": 1})
+        parameters.format_parm({"BAD NAME": 1})
 
 
 def test_compass_yaw():
-    assert ap.compass_yaw_deg(90.0) == 0.0  # plan north
-    assert ap.compass_yaw_deg(0.0) == 90.0  # plan east
-    assert ap.compass_yaw_deg(180.0) == 270.0
-    assert ap.compass_yaw_deg(-90.0) == 180.0
+    assert parameters.compass_yaw_deg(90.0) == 0.0  # plan north
+    assert parameters.compass_yaw_deg(0.0) == 90.0  # plan east
+    assert parameters.compass_yaw_deg(180.0) == 270.0
+    assert parameters.compass_yaw_deg(-90.0) == 180.0
 
 
 # ---------------------------------------------------------------- lookup of binary and parameter file
@@ -128,58 +130,58 @@ def _exe(path: Path) -> Path:
 
 def test_binary_explicit_env_and_path(tmp_path, clean_env):
     exe = _exe(tmp_path / "arducopter")
-    assert ap.resolve_binary(exe) == exe.resolve()
-    clean_env.setenv(ap.BINARY_ENV, str(exe))
-    assert ap.resolve_binary(None) == exe.resolve()
-    clean_env.delenv(ap.BINARY_ENV)
+    assert locate.resolve_binary(exe) == exe.resolve()
+    clean_env.setenv(locate.BINARY_ENV, str(exe))
+    assert locate.resolve_binary(None) == exe.resolve()
+    clean_env.delenv(locate.BINARY_ENV)
     clean_env.setenv("PATH", str(tmp_path))
-    assert ap.resolve_binary(None) == exe.resolve()
+    assert locate.resolve_binary(None) == exe.resolve()
     plane = _exe(tmp_path / "arduplane")
-    assert ap.resolve_binary(None, "plane") == plane.resolve()
+    assert locate.resolve_binary(None, "plane") == plane.resolve()
 
 
 def test_binary_missing_names_what_was_looked_for(tmp_path, clean_env):
     clean_env.setenv("PATH", str(tmp_path))
     with pytest.raises(SITLInputError) as err:
-        ap.resolve_binary(None)
+        locate.resolve_binary(None)
     msg = str(err.value)
-    assert ap.BINARY_ENV in msg and "'arducopter' on PATH" in msg
+    assert locate.BINARY_ENV in msg and "'arducopter' on PATH" in msg
     assert isinstance(err.value, InputError)  # the CLI maps it to exit code 2
     with pytest.raises(SITLInputError, match="no such file") as err:
-        ap.resolve_binary(tmp_path / "nope" / "arducopter")
+        locate.resolve_binary(tmp_path / "nope" / "arducopter")
     assert str(tmp_path / "nope" / "arducopter") in str(err.value)
     notexe = tmp_path / "arducopter.txt"
     notexe.write_text("")
     with pytest.raises(SITLInputError, match="not executable"):
-        ap.resolve_binary(notexe)
-    clean_env.setenv(ap.BINARY_ENV, str(tmp_path / "gone"))
+        locate.resolve_binary(notexe)
+    clean_env.setenv(locate.BINARY_ENV, str(tmp_path / "gone"))
     with pytest.raises(SITLInputError, match=r"\$ARDUPILOT_SITL=.*gone \(no such file\)"):
-        ap.resolve_binary(None)
+        locate.resolve_binary(None)
 
 
 def test_defaults_explicit_env_shipped_and_missing(tmp_path, parm, clean_env):
-    assert ap.resolve_defaults(parm) == (parm.resolve(),)
+    assert locate.resolve_defaults(parm) == (parm.resolve(),)
     other = tmp_path / "more.parm"
     other.write_text("")
-    assert ap.resolve_defaults(f"{parm},{other}") == (parm.resolve(), other.resolve())
-    clean_env.setenv(ap.DEFAULTS_ENV, str(parm))
-    assert ap.resolve_defaults(None) == (parm.resolve(),)
-    clean_env.delenv(ap.DEFAULTS_ENV)
+    assert locate.resolve_defaults(f"{parm},{other}") == (parm.resolve(), other.resolve())
+    clean_env.setenv(locate.DEFAULTS_ENV, str(parm))
+    assert locate.resolve_defaults(None) == (parm.resolve(),)
+    clean_env.delenv(locate.DEFAULTS_ENV)
     # ArduPilot's source tree: build/sitl/bin/arducopter and Tools/autotest/default_params/copter.parm
     tree = tmp_path / "ardupilot"
     (tree / "build/sitl/bin").mkdir(parents=True)
     exe = _exe(tree / "build/sitl/bin/arducopter")
     with pytest.raises(SITLInputError, match="default_params/copter.parm"):
-        ap.resolve_defaults(None, exe)
-    shipped = tree / ap.SHIPPED_DEFAULTS["copter"]
+        locate.resolve_defaults(None, exe)
+    shipped = tree / locate.SHIPPED_DEFAULTS["copter"]
     shipped.parent.mkdir(parents=True)
     shipped.write_text("")
-    assert ap.resolve_defaults(None, exe) == (shipped.resolve(),)
+    assert locate.resolve_defaults(None, exe) == (shipped.resolve(),)
     with pytest.raises(SITLInputError) as err:
-        ap.resolve_defaults(tmp_path / "missing.parm")
+        locate.resolve_defaults(tmp_path / "missing.parm")
     assert str(err.value).startswith(str(tmp_path / "missing.parm")) and "parameter file not found" in str(err.value)
     with pytest.raises(SITLInputError, match=r"\$ARDUPILOT_DEFAULTS not set"):
-        ap.resolve_defaults(None)
+        locate.resolve_defaults(None)
 
 
 def test_start_with_missing_inputs_launches_nothing(tmp_path, parm, clean_env):
@@ -200,7 +202,7 @@ def test_homes_from_missions():
            for k in range(3)]
     speed = MissionItem(CMD_DO_CHANGE_SPEED, param1=1, param2=10.0, param3=-1)
     vm = VehicleMission(4, (home, take, wps[0], speed, wps[1], wps[2]), search_seq=(2, 5), cruise_speed_m_s=14.0)
-    homes = ap.homes_from_missions([vm])
+    homes = parameters.homes_from_missions([vm])
     assert homes == [SITLHome(4, -35.0, 149.0, 584.0, pytest.approx(90.0, abs=1e-6))]  # first leg flies east
     s = ArduPilotSITL.from_missions([vm], FAKE, "x.parm")
     assert s.vehicles[0].sysid == 4 and s.params(4)["WPNAV_SPEED"] == 1400
@@ -210,8 +212,8 @@ def test_homes_from_missions():
     s = ArduPilotSITL.from_missions([vm, vm5], FAKE, "x.parm")
     assert s.params(4)["WPNAV_SPEED"] == 1400 and "WPNAV_RADIUS" not in s.params(4)
     assert s.params(5)["WPNAV_SPEED"] == 1300 and s.params(5)["WPNAV_RADIUS"] == 1000.0
-    assert s.params(5)["ANGLE_MAX"] == ap.mission_params("copter", 14.0)["ANGLE_MAX"]
-    assert ap.homes_from_missions([vm5])[0].yaw_deg == pytest.approx(90.0, abs=1e-6)
+    assert s.params(5)["ANGLE_MAX"] == parameters.mission_params("copter", 14.0)["ANGLE_MAX"]
+    assert parameters.homes_from_missions([vm5])[0].yaw_deg == pytest.approx(90.0, abs=1e-6)
     with pytest.raises(ValueError, match="vehicle_params"):
         ArduPilotSITL(FAKE, "x.parm", [(1, 0, 0, 0, 0)], vehicle_params={2: {"A": 1}})
     plane = VehicleMission(6, (home, take), vehicle_type="plane", cruise_speed_m_s=20.0)

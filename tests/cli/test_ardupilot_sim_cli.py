@@ -12,6 +12,8 @@ import pytest
 from missionplan.core.errors import CommandError
 from missionplan.core.errors import InputError
 from sitl.launch import ardupilot_sitl as ap
+from sitl.launch import locate
+from missionplan.cli import sim
 from helpers.paths import ROOT, FAKE_ARDUCOPTER
 
 FAKE = FAKE_ARDUCOPTER
@@ -21,9 +23,7 @@ pytestmark = pytest.mark.timeout(60)
 
 
 def parser() -> argparse.ArgumentParser:
-    """``missionplan sim``'s own options (the bridge's are added by its add_arguments)."""
-    from missionplan.cli import sim
-
+    """``missionplan sim``'s options, the ArduPilot SITL ones included."""
     p = argparse.ArgumentParser()
     sim.add_arguments(p)
     return p
@@ -43,7 +43,7 @@ def test_options_to_launcher(parm, scenario_path):
     args = parser().parse_args(["--ardupilot", str(FAKE), "--defaults", str(parm), "--speedup", "5",
                                 "--param", "SIM_WIND_SPD=3", "--out", "127.0.0.1:14550", "--first-instance", "7",
                                 "--scenario", str(scenario_path())])
-    kw = ap._sim_options(args, HOMES)
+    kw = sim._ardupilot_options(args, HOMES)
     assert kw["first_instance"] == 7 and kw["speedup"] == 5.0 and kw["extra_params"] == {"SIM_WIND_SPD": 3.0}
     assert kw["extra_args"] == ["--serial1", "udpclient:127.0.0.1:14550"]
     assert kw["speed_m_s"] > 0 and [v.sysid for v in kw["vehicles"]] == [1, 2]
@@ -64,19 +64,19 @@ def test_options_to_launcher(parm, scenario_path):
 def test_bad_options_name_the_field(argv, field):
     args = parser().parse_args(["--ardupilot", str(FAKE)] + argv)
     with pytest.raises(InputError) as err:
-        ap._sim_options(args, HOMES)
+        sim._ardupilot_options(args, HOMES)
     assert err.value.field == field
 
 
 def test_run_sim_failure_is_one_line_command_error(parm, tmp_path, monkeypatch):
     monkeypatch.setenv("FAKE_SITL_EXIT_AFTER_S", "0.3")
     args = parser().parse_args(["--ardupilot", str(FAKE), "--defaults", str(parm), "--duration", "5",
-                                "--first-instance", str(ap.find_free_instances(2, start=random.randint(100, 4000)))])
+                                "--first-instance", str(locate.find_free_instances(2, start=random.randint(100, 4000)))])
     with pytest.raises(CommandError, match="exited with code 1"):
-        ap.run_sim(args, HOMES, out=lambda *a, **k: None)
+        sim._run_ardupilot(args, HOMES, out=lambda *a, **k: None)
     args = parser().parse_args(["--ardupilot", str(tmp_path / "nope"), "--defaults", str(parm)])
     with pytest.raises(InputError, match="no such file"):
-        ap.run_sim(args, HOMES, out=lambda *a, **k: None)
+        sim._run_ardupilot(args, HOMES, out=lambda *a, **k: None)
 
 
 def test_sigterm_to_run_sim_tears_down(parm, tmp_path):
@@ -87,13 +87,13 @@ def test_sigterm_to_run_sim_tears_down(parm, tmp_path):
     import time
 
     root = ROOT
-    first = ap.find_free_instances(2, start=random.randint(100, 4000))
+    first = locate.find_free_instances(2, start=random.randint(100, 4000))
     code = (f"import sys; sys.path[:0] = [{str(root)!r}, {str(Path(__file__).parent)!r}, {str(Path(__file__).parents[1])!r}]\n"
             "from test_ardupilot_sim_cli import parser, HOMES\n"
-            "from sitl.launch.ardupilot_sitl import run_sim\n"
+            "from missionplan.cli.sim import _run_ardupilot\n"
             f"args = parser().parse_args(['--ardupilot', {str(FAKE)!r}, '--defaults', {str(parm)!r}, "
             f"'--first-instance', '{first}'])\n"
-            "sys.exit(run_sim(args, HOMES))\n")
+            "sys.exit(_run_ardupilot(args, HOMES))\n")
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, **FAST})
     pids, lines = [], []
@@ -118,7 +118,7 @@ def test_sigterm_to_run_sim_tears_down(parm, tmp_path):
 def test_cli_exit_codes(parm, tmp_path, monkeypatch, capsys):
     from missionplan.cli.main import main
 
-    monkeypatch.delenv(ap.BINARY_ENV, raising=False)
+    monkeypatch.delenv(locate.BINARY_ENV, raising=False)
     monkeypatch.setenv("PATH", str(tmp_path))
     assert main(["sim", "--ardupilot", "--defaults", str(parm)]) == 2  # nothing to run: bad input
     err = capsys.readouterr().err.strip().splitlines()
@@ -129,7 +129,7 @@ def test_cli_exit_codes(parm, tmp_path, monkeypatch, capsys):
     for k, v in FAST.items():
         monkeypatch.setenv(k, v)
     monkeypatch.setenv("FAKE_SITL_EXIT_AFTER_S", "0.3")
-    first = ap.find_free_instances(1, start=random.randint(100, 4000))
+    first = locate.find_free_instances(1, start=random.randint(100, 4000))
     assert main(["sim", "--ardupilot", str(FAKE), "--defaults", str(parm), "--first-instance", str(first),
                  "--duration", "5"]) == 1
     assert "exited with code 1" in capsys.readouterr().err

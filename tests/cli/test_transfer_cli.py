@@ -53,6 +53,23 @@ def test_upload_and_download_cli(tmp_path, capsys):
         assert "vehicle 1: ok" in out.out and "vehicle 2: FAILED" in out.out and "no HEARTBEAT" in out.out
 
 
+def test_upload_names_skipped_vehicles_only_when_it_uploads_others(tmp_path, capsys):
+    """Vehicles without --connect are skipped with a note while others upload; with none connected the
+    command refuses (exit 2) naming them all, and does not also claim to be skipping them."""
+    mdir = write_small_mission_set(tmp_path, steps=10, n_vehicles=2)
+    assert main(["upload", str(mdir), "--connect", "9=udpout:127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err
+    assert "no connection for vehicle(s) 1, 2" in err
+    assert "not uploading" not in err
+    vm = load_mission_set(mdir).vehicles[0]
+    with SimFleet([VehicleConfig(sysid=vm.vehicle_id, home=(vm.home.lat, vm.home.lon, vm.home.z))],
+                  base_port=0) as fleet:
+        time.sleep(0.15)
+        assert main(["upload", str(mdir), "--connect", f"1=udpout:127.0.0.1:{fleet.vehicles[0].port}"]) == 0
+    err = capsys.readouterr().err
+    assert "not uploading vehicle(s) 2: no --connect given" in err
+
+
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys):
     mdir = write_small_mission_set(tmp_path, steps=10, n_vehicles=1)
     assert main(["upload", str(mdir), "--connect", "x=udpout:1.2.3.4:5"]) == 2

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, FRAME_GLOBAL, MissionItem, deg_to_int
-from sitl.launch import ardupilot_sitl as ap
+from sitl.launch import locate
 from sitl.launch.ardupilot_sitl import ArduPilotSITL
 from helpers.paths import FAKE_ARDUCOPTER
 
@@ -42,7 +42,7 @@ def backends():
     yield pytest.param("fake", id="fake")
     yield pytest.param("real", id="ardupilot", marks=[
         pytest.mark.ardupilot,
-        pytest.mark.skipif(not os.environ.get(ap.BINARY_ENV), reason=f"{ap.BINARY_ENV} not set (no ArduPilot SITL)")])
+        pytest.mark.skipif(not os.environ.get(locate.BINARY_ENV), reason=f"{locate.BINARY_ENV} not set (no ArduPilot SITL)")])
 
 
 @pytest.mark.timeout(240)
@@ -61,7 +61,7 @@ def test_launch_upload_verify_fly(backend, tmp_path):
     else:
         kw = dict(binary=None, defaults=None, speedup=10)
         ready_timeout, fly_timeout = 180.0, 150.0
-    first = ap.find_free_instances(2, start=random.randint(100, 4000) if backend == "fake" else 0)
+    first = locate.find_free_instances(2, start=random.randint(100, 4000) if backend == "fake" else 0)
     with ArduPilotSITL(vehicles=homes, workdir=tmp_path / "sitl", speed_m_s=8.0, first_instance=first, **kw) as s:
         s.wait_ready(timeout=ready_timeout)
         links = {sid: Link(url).open() for sid, url in s.connections.items()}
@@ -98,7 +98,7 @@ def test_launch_upload_verify_fly(backend, tmp_path):
 
 @pytest.mark.ardupilot
 @pytest.mark.timeout(600)
-@pytest.mark.skipif(not os.environ.get(ap.BINARY_ENV), reason=f"{ap.BINARY_ENV} not set (no ArduPilot SITL)")
+@pytest.mark.skipif(not os.environ.get(locate.BINARY_ENV), reason=f"{locate.BINARY_ENV} not set (no ArduPilot SITL)")
 def test_demo_on_ardupilot_sitl(tmp_path):
     """``missionplan demo --sim ardupilot`` end to end on real SITL (a short plan; several minutes)."""
     import json

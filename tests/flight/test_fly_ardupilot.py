@@ -15,6 +15,7 @@ import pytest
 from helpers.flight_helpers import small_case
 from missionplan.export.build import MissionOptions
 from sitl.launch import ardupilot_sitl as ap
+from sitl.launch import locate
 from missionplan.flight.fly import FlyOptions, fly_missions
 from helpers.paths import FAKE_ARDUCOPTER
 
@@ -25,7 +26,7 @@ FAKE = FAKE_ARDUCOPTER
 def test_fly_through_the_bridge_on_the_stand_in_sitl(tmp_path):
     scen, plan, ms = small_case(steps=30, altitude_m=30.0, sync_margin_s=10.0)
     (tmp_path / "copter.parm").write_text("FRAME_CLASS 1\n")
-    first = ap.find_free_instances(2, start=random.randint(100, 4000))
+    first = locate.find_free_instances(2, start=random.randint(100, 4000))
     with ap.ArduPilotSITL.from_missions(list(ms.values()), binary=FAKE, defaults=tmp_path / "copter.parm",
                                         speedup=25, workdir=tmp_path / "sitl", first_instance=first,
                                         env={"FAKE_SITL_HEARTBEAT_S": "0.2", "FAKE_SITL_STORAGE_S": "5",
@@ -40,7 +41,7 @@ def test_fly_through_the_bridge_on_the_stand_in_sitl(tmp_path):
 
 
 @pytest.mark.ardupilot
-@pytest.mark.skipif(not os.environ.get(ap.BINARY_ENV), reason=f"{ap.BINARY_ENV} not set (no SITL)")
+@pytest.mark.skipif(not os.environ.get(locate.BINARY_ENV), reason=f"{locate.BINARY_ENV} not set (no SITL)")
 @pytest.mark.timeout(900)
 @pytest.mark.parametrize("mode", ["speed", "guided"])
 def test_fly_small_plan_on_arducopter_sitl(mode, tmp_path):

@@ -20,8 +20,9 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl.launch import ardupilot_sitl as ap
-from sitl.launch.ardupilot_sitl import ArduPilotSITL, SITLError, SITLTimeoutError
+from sitl.launch import ardupilot_sitl as ap, errors, locate, readiness
+from sitl.launch.ardupilot_sitl import ArduPilotSITL
+from sitl.launch.errors import SITLError, SITLTimeoutError
 from helpers.paths import ROOT, FAKE_ARDUCOPTER
 
 FAKE = FAKE_ARDUCOPTER
@@ -41,7 +42,7 @@ def parm(tmp_path):
 
 def first_free(n: int) -> int:
     """A random free block of instance numbers (keeps parallel runs apart)."""
-    return ap.find_free_instances(n, start=random.randint(100, 4000))
+    return locate.find_free_instances(n, start=random.randint(100, 4000))
 
 
 def sitl(parm, tmp_path, homes=HOMES, env=None, **kw) -> ArduPilotSITL:
@@ -184,7 +185,7 @@ def test_storage_only_readiness_then_ekf(parm, tmp_path):
 def test_clock_slower_than_speedup_is_measured_and_warned(parm, tmp_path):
     # ArduPilot SITL on a loaded machine: the clock runs below --speedup (each instance at its own rate)
     with sitl(parm, tmp_path, speedup=10, env={"FAKE_SITL_CLOCK_FACTOR": "0.5", "FAKE_SITL_EKF_S": "20"}) as s:
-        with pytest.warns(ap.SITLSpeedWarning, match=r"slower than --speedup 10 \(sysid 1 5\.\d+x, sysid 2"):
+        with pytest.warns(errors.SITLSpeedWarning, match=r"slower than --speedup 10 \(sysid 1 5\.\d+x, sysid 2"):
             ready = s.wait_ready(timeout=30)
         for r in ready.values():
             assert 4.0 < r.achieved_speedup < 6.0
@@ -196,13 +197,13 @@ def test_clock_slower_than_speedup_is_measured_and_warned(parm, tmp_path):
     with sitl(parm, tmp_path, homes=HOMES[:1], speedup=50, measure_clock_s=2.5,
               env={"FAKE_SITL_EKF_S": "20", "FAKE_SITL_CLOCK_FACTOR": "0.5"}) as s:
         t0 = time.monotonic()
-        with pytest.warns(ap.SITLSpeedWarning, match=r"sysid 1 2\d\.\dx"):
+        with pytest.warns(errors.SITLSpeedWarning, match=r"sysid 1 2\d\.\dx"):
             r = s.wait_ready(timeout=30)[1]
         assert 20.0 < r.achieved_speedup < 30.0 and time.monotonic() - t0 < 10.0
 
 
 def test_ekf_fallback_without_ekf_report(parm, tmp_path, monkeypatch):
-    monkeypatch.setattr(ap, "EKF_REPORT_GRACE_S", 0.5)
+    monkeypatch.setattr(readiness, "EKF_REPORT_GRACE_S", 0.5)
     with sitl(parm, tmp_path, homes=HOMES[:1], env={"FAKE_SITL_NO_EKF_REPORT": "1"}) as s:
         r = s.wait_ready(timeout=30)[1]
         assert r.ekf_s >= EKF_S  # position 0,0 until the fix (notes), so the fallback still waits
@@ -298,12 +299,12 @@ def test_no_heartbeat_times_out(parm, tmp_path):
 def test_port_in_use_is_refused(parm, tmp_path):
     n = first_free(1)
     with socket.socket() as busy:
-        busy.bind(("0.0.0.0", ap.instance_ports(n)[0]))
+        busy.bind(("0.0.0.0", locate.instance_ports(n)[0]))
         busy.listen(1)
         s = ArduPilotSITL(FAKE, parm, HOMES[:1], first_instance=n, workdir=tmp_path / "sitl", env=FAST)
         with pytest.raises(SITLError, match="already in use"):
             s.start()
-        assert ap.find_free_instances(1, start=n) > n
+        assert locate.find_free_instances(1, start=n) > n
     assert procs_in(tmp_path / "sitl") == []
 
 
@@ -357,7 +358,7 @@ def test_ready_with_arming_checks_disabled(tmp_path):
 def test_auto_instances_survive_a_lost_port_race(parm, tmp_path, monkeypatch):
     # a port taken between the free-port check and SITL's bind: 'auto' relaunches on the next free block
     n = first_free(1)
-    real_find = ap.find_free_instances
+    real_find = locate.find_free_instances
     calls = []
 
     def find(count, start=0):
@@ -365,9 +366,9 @@ def test_auto_instances_survive_a_lost_port_race(parm, tmp_path, monkeypatch):
         return n if len(calls) == 1 else real_find(count, start=max(start, n + 1))
 
     monkeypatch.setattr(ap, "find_free_instances", find)
-    monkeypatch.setattr(ap, "_port_free", lambda port: True)  # the check sees the port free ...
+    monkeypatch.setattr(ap, "port_free", lambda port: True)  # the check sees the port free ...
     with socket.socket() as thief:
-        thief.bind(("0.0.0.0", ap.instance_ports(n)[0]))  # ... but it is taken when SITL binds
+        thief.bind(("0.0.0.0", locate.instance_ports(n)[0]))  # ... but it is taken when SITL binds
         thief.listen(1)
         s = ArduPilotSITL(FAKE, parm, HOMES[:1], first_instance="auto", workdir=tmp_path / "sitl", env=FAST)
         with s:
