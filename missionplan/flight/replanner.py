@@ -37,6 +37,7 @@ from dataclasses import replace
 from typing import Callable
 
 import numpy as np
+from pymavlink.dialects.v20.ardupilotmega import MAV_CMD_DO_SET_MISSION_CURRENT
 
 from sitl.mavlink.protocol import MISSION_TYPE_MISSION
 from missionplan.export.mission import VehicleMission
@@ -49,7 +50,6 @@ REPLAN_MIN_STEPS = 3
 """Never splice fewer plan steps ahead than this."""
 REPLAN_METHODS = ("gmm-rhc", "rhc")
 """Methods tried in turn (while the budget lasts); the best payoff wins."""
-MAV_CMD_DO_SET_MISSION_CURRENT = 224
 
 
 class InFlightReplanner:

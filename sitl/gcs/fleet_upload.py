@@ -22,8 +22,8 @@ from missionplan.export.mission import VehicleMission
 
 from sitl.mavlink.link import VEHICLE_WAIT_S, Link, LinkError, VehicleLink
 from sitl.gcs.connections import FleetLinks, wait_for_vehicle
-from sitl.gcs.transfer import (DEFAULT_UPLOAD_RETRIES, MISSION_TYPE_MISSION, MISSION_TYPE_NAMES, MissionClient,
-                                TransferError, TransferReport)
+from sitl.mavlink.protocol import MISSION_TYPE_MISSION
+from sitl.gcs.transfer import DEFAULT_UPLOAD_RETRIES, MISSION_TYPE_NAMES, MissionClient, TransferError, TransferReport
 
 ABORT_HELD_WAIT_S = 12.0
 """After an aborted upload, how long to keep asking what the vehicle holds (ArduPilot gives up on the cut
