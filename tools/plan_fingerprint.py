@@ -1,24 +1,30 @@
 #!/usr/bin/env python3
-"""Plan fingerprints: a hash of the paths of a fixed set of plans (issue 9, speed work).
+"""Plan fingerprints: a hash of the paths of a fixed set of plans (issue 9, speed work; issue 15).
 
-Every speed change of the planner's hot loops must leave the plans identical.
+Every speed change or refactoring of the planner must leave the plans identical.
 This script plans a fixed set (the example scenarios in missions/, generated
 random maps seeds 1..6, a few with end points and start headings, a few with
-looks wider than a cell) at T = 100/300/500 with the methods gmm-rhc, rhc,
-voronoi-rhc and hill-climbing, and prints one SHA-256 prefix of the paths per
-(scenario, method) and one over everything. It also hashes the certified
-bound (``--bound``).
+looks wider than a cell) at T = 100/300/500 with the methods of
+:data:`METHODS` (gmm-rhc, best and the RHC baselines) and records one SHA-256
+prefix of the paths per (scenario, method, T). With ``--bound`` it also
+records the certified bound's numbers per (scenario, T).
 
-``tools/plan_fingerprints.json`` is the reference recorded before the speed work
-of issue 9 (numpy 2.4, scikit-learn 1.9, this 2-core x86-64 machine); other
-library versions may pick other k-means seeds, so on another set-up record a
-reference with ``--save`` before changing the planner and ``--check`` after.
+Plans are compared exactly (their hash); bounds to a relative tolerance
+(:data:`BOUND_RTOL`): the bound is a sum of floats whose last bits follow the
+library build (a fresh install with numpy 2.4 / scikit-learn 1.9 / scipy 1.17
+changed one bound's repr while every plan matched). "ALL" hashes the plans only.
+
+``tools/plan_fingerprints.json`` is the reference recorded on this 2-core x86-64
+machine (numpy 2.4, scikit-learn 1.9, scipy 1.17, numba 0.68); other library
+versions may pick other k-means seeds, so on another set-up record a reference
+with ``--save`` before changing the planner and ``--check`` after. The whole
+``--bound --check`` takes about 2.5 minutes here (best is half of it).
 
 Usage::
 
     python tools/plan_fingerprint.py                       # print the table
-    python tools/plan_fingerprint.py --save fp.json         # record
-    python tools/plan_fingerprint.py --check fp.json        # compare; exit 1 on any change
+    python tools/plan_fingerprint.py --bound --save fp.json  # record
+    python tools/plan_fingerprint.py --bound --check fp.json # compare; exit 1 on any change
     python tools/plan_fingerprint.py --quick                # a smaller set (T = 100/300, fewer maps)
 """
 
@@ -27,6 +33,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -41,9 +48,11 @@ from missionplan.world.grid import Grid  # noqa: E402
 from missionplan.planning.make import make_plan  # noqa: E402
 from missionplan.core.scenario import load_scenario  # noqa: E402
 
-METHODS = ("gmm-rhc", "rhc", "voronoi-rhc", "hill-climbing")
+METHODS = ("gmm-rhc", "rhc", "voronoi-rhc", "hill-climbing", "best")
 STEPS = (100, 300, 500)
 MISSIONS = ("paper-scenario-1", "paper-scenario-2", "random-1", "random-2", "random-3")
+BOUND_RTOL = 1e-9
+"""Relative tolerance of a bound's numbers against the reference."""
 
 
 def scenarios(quick: bool = False):
@@ -69,8 +78,9 @@ def path_hash(paths) -> str:
 
 
 def fingerprints(quick: bool = False, bound: bool = False, methods=METHODS, steps=STEPS) -> dict:
-    """{"label/method/T": hash} and the total under "ALL"; with ``bound`` also "label/bound/T"."""
-    out = {}
+    """{"label/method/T": path hash}, with ``bound`` also {"label/bound/T": {bound name: value}}, and
+    "ALL", the hash over the plans' entries."""
+    out: dict = {}
     for label, sc in scenarios(quick):
         grid = Grid.from_scenario(sc)
         for T in steps:
@@ -82,11 +92,39 @@ def fingerprints(quick: bool = False, bound: bool = False, methods=METHODS, step
             if bound:
                 from missionplan.objective.bounds import certified_bound
 
-                b = certified_bound(grid, T)
-                out[f"{label}/bound/{T}"] = hashlib.sha256(repr(sorted(b.items())).encode()).hexdigest()[:16]
-    total = hashlib.sha256(json.dumps(out, sort_keys=True).encode()).hexdigest()[:16]
-    out["ALL"] = total
+                out[f"{label}/bound/{T}"] = dict(sorted(certified_bound(grid, T).items()))
+    plans = {k: v for k, v in out.items() if isinstance(v, str)}
+    out["ALL"] = hashlib.sha256(json.dumps(plans, sort_keys=True).encode()).hexdigest()[:16]
     return out
+
+
+def same_entry(ref, new, rtol: float = BOUND_RTOL) -> bool:
+    """A plan hash equal, or a bound's numbers within ``rtol`` (and the same names, None where None)."""
+    if isinstance(ref, str) or isinstance(new, str):
+        return ref == new
+    if set(ref) != set(new):
+        return False
+    for name, a in ref.items():
+        b = new[name]
+        if a is None or b is None:
+            if a is not b:
+                return False
+        elif not math.isclose(a, b, rel_tol=rtol, abs_tol=0.0):
+            return False
+    return True
+
+
+def compare(ref: dict, new: dict, rtol: float = BOUND_RTOL) -> tuple[list[str], list[str], int]:
+    """(changed keys, keys missing from the reference, number of entries compared); "ALL" is skipped
+    (a summary of the plans' entries, each compared on its own)."""
+    keys = [k for k in new if k != "ALL"]
+    changed = [k for k in keys if k in ref and not same_entry(ref[k], new[k], rtol)]
+    missing = [k for k in keys if k not in ref]
+    return changed, missing, len(keys) - len(missing)
+
+
+def _show(v) -> str:
+    return v if isinstance(v, str) else ", ".join(f"{k}={'-' if x is None else f'{x:.12g}'}" for k, x in v.items())
 
 
 def main(argv=None) -> int:
@@ -94,26 +132,31 @@ def main(argv=None) -> int:
     ap.add_argument("--save", type=Path, help="write the fingerprints as JSON")
     ap.add_argument("--check", type=Path, help="compare with recorded fingerprints; exit 1 on a difference")
     ap.add_argument("--quick", action="store_true", help="fewer maps, T = 100/300 only")
-    ap.add_argument("--bound", action="store_true", help="also hash the certified bound")
+    ap.add_argument("--bound", action="store_true", help="also record the certified bound")
     ap.add_argument("--methods", default=",".join(METHODS))
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     fp = fingerprints(args.quick, args.bound, tuple(args.methods.split(",")))
     for k, v in fp.items():
-        print(f"{k:55s} {v}")
+        print(f"{k:55s} {_show(v)}", flush=True)
     print(f"# {len(fp) - 1} plans/bounds in {time.perf_counter() - t0:.1f} s")
     if args.save:
         args.save.write_text(json.dumps(fp, indent=1, sort_keys=True) + "\n")
-    if args.check:
-        ref = json.loads(args.check.read_text())
-        bad = [k for k in fp if k != "ALL" and k in ref and ref[k] != fp[k]]
-        missing = [k for k in fp if k != "ALL" and k not in ref]
-        for k in bad:
-            print(f"CHANGED {k}: {ref[k]} -> {fp[k]}")
-        if missing:
-            print(f"# {len(missing)} not in the reference (not compared)")
-        print("IDENTICAL" if not bad else f"{len(bad)} CHANGED")
-        return 1 if bad else 0
+    if not args.check:
+        return 0
+    ref = json.loads(args.check.read_text())
+    changed, missing, n = compare(ref, fp)
+    for k in changed:
+        print(f"CHANGED {k}: {_show(ref[k])} -> {_show(fp[k])}")
+    if missing:
+        print(f"# {len(missing)} not in the reference (not compared): {', '.join(missing[:5])}"
+              + (" ..." if len(missing) > 5 else ""))
+    n_bounds = sum(1 for k in fp if k != "ALL" and k in ref and not isinstance(fp[k], str))
+    if changed:
+        print(f"CHANGED: {len(changed)} of {n} entries differ from {args.check}")
+        return 1
+    print(f"IDENTICAL: {n - n_bounds} plans (exact) and {n_bounds} bounds (rtol {BOUND_RTOL:g}) "
+          f"as in {args.check}")
     return 0
 
 
