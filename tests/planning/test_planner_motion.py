@@ -107,6 +107,20 @@ def test_fleet_arrives_exactly_and_avoids_collisions():
         assert d0[0] == 1                           # within 45 deg of east
 
 
+def test_failed_step_leaves_the_values_as_they_were():
+    """Two UAVs facing each other across the one free cell between two buildings: whichever moves
+    first takes it (Eq. 14), every order fails, and Fleet.step must undo the failed attempts' looks
+    (its last attempt once left ``value`` None)."""
+    sc = make_scenario(np.ones((9, 9)), steps=20, buildings=(box(4, 3), box(4, 5)),
+                       vehicles=((1, (35, 45), None, 0.0), (2, (55, 45), None, 180.0)))
+    grid = Grid.from_scenario(sc)
+    fleet = Fleet(grid, grid.vehicles, 20)
+    before = fleet.value.copy()
+    assert not fleet.step(lambda fl, i, cand: int(cand[0]))
+    assert isinstance(fleet.value, np.ndarray) and np.array_equal(fleet.value, before)
+    assert fleet.t == 0 and fleet.cell.tolist() == [grid.flat((3, 4)), grid.flat((5, 4))]
+
+
 def test_unreachable_end_is_input_error():
     from missionplan.core.errors import InputError
 

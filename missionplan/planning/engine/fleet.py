@@ -195,7 +195,7 @@ class Fleet:
             order = base
             self._n_mv = 0
             plan = []
-            saved = self.value.copy() if attempt < nv else None
+            saved = self.value.copy()          # every attempt's looks are undone when it fails
             failed = None
             for i in order:
                 hs, cs = self._candidates(i, taken, len(plan))
