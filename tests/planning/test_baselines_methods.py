@@ -83,6 +83,37 @@ def test_same_seed_same_random_plan_other_seed_other_plan():
     assert not all(np.array_equal(x.cells, y.cells) for x, y in zip(a.vehicles, c.vehicles))
 
 
+def test_baselines_backtrack_with_the_plans_generator(monkeypatch):
+    """The engine's randomised backtracking draws from the plan's rng (so from --seed), not from a
+    fixed generator of its own: every Fleet a baseline builds holds the rng it was given."""
+    from missionplan.planning.methods import baselines
+
+    made = []
+
+    class Recording(baselines.Fleet):
+        def __init__(self, *args, **kw):
+            super().__init__(*args, **kw)
+            made.append(self)
+
+    monkeypatch.setattr(baselines, "Fleet", Recording)
+    grid = Grid.from_scenario(generate_scenario(1, cells=12, vehicles=3, steps=40, ends=True))
+    for planner in (baselines.RandomPlanner(), baselines.HillClimbingPlanner(), baselines.RHCPlanner(),
+                    baselines.VoronoiRHCPlanner(), baselines.ZamboniPlanner()):
+        rng = np.random.default_rng(5)
+        made.clear()
+        planner.plan(grid, grid.vehicles, 40, rng)
+        assert [fl.rng for fl in made] == [rng], type(planner).__name__
+
+
+def test_zamboni_backtracks_by_the_seed():
+    """zamboni's policy draws nothing, so where its plan needs backtracking (this map does) only the seed of
+    the backtracking's random moves tells two plans apart."""
+    scen = generate_scenario(1, cells=12, vehicles=3, steps=40, ends=True)
+    a, b, c = (make_plan(scen, "zamboni", seed=s, bound=False) for s in (1, 1, 2))
+    assert all(np.array_equal(x.cells, y.cells) for x, y in zip(a.vehicles, b.vehicles))
+    assert not all(np.array_equal(x.cells, y.cells) for x, y in zip(a.vehicles, c.vehicles))
+
+
 def test_guided_methods_beat_random_on_average():
     eff = {m: [] for m in ("random", "hill-climbing", "rhc", "voronoi-rhc")}
     for seed in range(4):

@@ -6,7 +6,8 @@ policy picks: the turn rule, the grid, no-fly cells (Eq. 15), no shared cell
 at a step (Eq. 14) and, for vehicles with an end point, arrival at exactly
 t = T (Eq. 17). The paper drops end points for its baselines; here the engine
 makes every baseline finish with the shortest transfer to the end cell once
-its slack is used up (issue 3).
+its slack is used up (issue 3). Every random draw, the engine's randomised
+backtracking included, comes from the plan's generator (``--seed``).
 
 - ``random``        a random admissible turn every step (seeded).
 - ``zamboni``       parallel north-south sweep lanes, one strip of the area per
@@ -45,7 +46,7 @@ class RandomPlanner:
 
     def plan(self, grid: Grid, vehicles, steps: int, rng: np.random.Generator, progress=None) -> PlannerOutput:
         """Paths of random admissible turns (Sect. 4.3's random search)."""
-        fleet = Fleet(grid, vehicles, steps)
+        fleet = Fleet(grid, vehicles, steps, rng=rng)
         return PlannerOutput(fleet.run(lambda fl, i, cand: int(cand[rng.integers(len(cand))]), progress))
 
 
@@ -55,7 +56,7 @@ class HillClimbingPlanner:
 
     def plan(self, grid: Grid, vehicles, steps: int, rng: np.random.Generator, progress=None) -> PlannerOutput:
         """One-step greedy paths (the RHC with N = 1)."""
-        fleet = Fleet(grid, vehicles, steps)
+        fleet = Fleet(grid, vehicles, steps, rng=rng)
         return PlannerOutput(fleet.run(lambda fl, i, cand: rhc_choice(fl, i, cand, 1, rng=rng)[0], progress))
 
 
@@ -72,7 +73,7 @@ class RHCPlanner:
 
     def plan(self, grid: Grid, vehicles, steps: int, rng: np.random.Generator, progress=None) -> PlannerOutput:
         """RHC paths: every step each UAV flies the first move of its best N-step sequence."""
-        fleet = Fleet(grid, vehicles, steps)
+        fleet = Fleet(grid, vehicles, steps, rng=rng)
         guides: dict[int, ReachTable | None] = {}
 
         def policy(fl: Fleet, i: int, cand: np.ndarray) -> int:
@@ -106,7 +107,7 @@ class VoronoiRHCPlanner:
 
     def plan(self, grid: Grid, vehicles, steps: int, rng: np.random.Generator, progress=None) -> PlannerOutput:
         """RHC paths, each UAV confined (in its objective) to its own Voronoi cell."""
-        fleet = Fleet(grid, vehicles, steps)
+        fleet = Fleet(grid, vehicles, steps, rng=rng)
         starts = np.array([v.start for v in vehicles], dtype=np.int64).reshape(-1, 2)
         self.labels_ = voronoi_labels(grid, starts)
         weights = [np.append((self.labels_ == i).ravel().astype(float), 0.0) for i in range(len(vehicles))]
@@ -172,7 +173,7 @@ class ZamboniPlanner:
 
     def plan(self, grid: Grid, vehicles, steps: int, rng: np.random.Generator, progress=None) -> PlannerOutput:
         """Sweep paths: each UAV flies its lanes end to end by shortest lattice transfers."""
-        fleet = Fleet(grid, vehicles, steps)
+        fleet = Fleet(grid, vehicles, steps, rng=rng)
         self.lanes_ = self.waypoints(grid, vehicles)
         ly = grid.shape[1]
         tables: dict = {}
