@@ -75,19 +75,29 @@ def test_viterbi_matches_brute_force(seed, free_end):
 
 
 def test_shared_setup_gives_gmm_rhc_plans():
+    """Planners differing only in their RHC policy fly the same plans on one shared GMMSetup as on
+    set-ups of their own (fitted from the same generator state)."""
     sc = generate_scenario(4, cells=24, vehicles=2, steps=80)
     grid = Grid.from_scenario(sc)
-    shared: dict = {}
-    first = GMMRHCPlanner.from_config(sc.planner, samples=2000)
-    first.plan(grid, grid.vehicles, 80, np.random.default_rng(3))
-    dec = first.decomposition_
-    for kw in ({}, {"threshold": 2.0}, {"horizon": 5}):
-        a = GMMRHCPlanner.from_config(sc.planner, **kw).plan(grid, grid.vehicles, 80, np.random.default_rng(3),
-                                                             decomposition=dec)
-        b = GMMRHCPlanner.from_config(sc.planner, shared=shared, **kw).plan(grid, grid.vehicles, 80,
-                                                                            np.random.default_rng(3), decomposition=dec)
+    rng = np.random.default_rng(3)
+    setup = GMMRHCPlanner.from_config(sc.planner, samples=2000).prepare(grid, grid.vehicles, 80, rng)
+    after_fit = rng.bit_generator.state
+    for kw in ({}, {"threshold": 2.0}, {"horizon": 5}, {"region_gain_only": True}):
+        planner = GMMRHCPlanner.from_config(sc.planner, samples=2000, **kw)
+        a = planner.plan(grid, grid.vehicles, 80, np.random.default_rng(3))
+        r = np.random.default_rng(0)
+        r.bit_generator.state = after_fit
+        b = planner.plan(grid, grid.vehicles, 80, r, setup=setup)
+        assert planner.setup_ is setup
         for pa, pb in zip(a.paths, b.paths):
             np.testing.assert_array_equal(pa, pb)
+    weighted = GMMRHCPlanner.from_config(sc.planner, samples=2000, weighted_gmm=True)
+    other = weighted.prepare(grid, grid.vehicles, 80, np.random.default_rng(4), tables_from=setup)
+    assert other.viability is setup.viability and other.end_tables is setup.end_tables
+    with pytest.raises(ValueError, match="other GMM or allocation settings"):
+        weighted.plan(grid, grid.vehicles, 80, np.random.default_rng(3), setup=setup)
+    with pytest.raises(ValueError, match="another problem"):
+        GMMRHCPlanner.from_config(sc.planner, samples=2000).plan(grid, grid.vehicles, 60, rng, setup=setup)
 
 
 def test_improver_keeps_end_points_and_never_loses():

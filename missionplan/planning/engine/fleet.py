@@ -54,10 +54,19 @@ MAX_BACKTRACKS = 400
 """Randomised backtracks tried before giving up on a plan."""
 
 
+def exact_end_tables(grid: Grid, vehicles: tuple[Vehicle, ...], steps: int) -> dict[int, ReachTable]:
+    """The exact-time ReachTable to the end cell of every vehicle that has one (vehicle index -> table):
+    the Eq. 17 test of :class:`Fleet` for T = ``steps``."""
+    return {i: ReachTable.for_cells(grid, [v.end], exact=True, max_k=int(steps) + 1)
+            for i, v in enumerate(vehicles) if v.end is not None}
+
+
 class Fleet:
     """The concurrent multi-UAV stepping engine (Eq. 14-17). Results: ``paths()``.
 
-    Parameters: ``grid``, ``vehicles`` (tuple of Vehicle), ``steps`` T.
+    Parameters: ``grid``, ``vehicles`` (tuple of Vehicle), ``steps`` T; ``end_tables`` and
+    ``viability`` when already built for this problem (:func:`exact_end_tables`, ``Viability(grid, T)``),
+    ``rng`` for the randomised backtracking (default: a fixed seed).
     Attributes: ``value`` (n + 1,) the current increments p g (1-g)^L (Eq. 7,
     sentinel 0 at n), ``q`` (n + 1,) 1 - g, ``t`` the index of the current cell
     (0..T-1), ``cell[i]``, ``head[i]`` (-1 before the first move), ``end_tables``
@@ -91,10 +100,7 @@ class Fleet:
         self._cells = np.zeros((self.T, nv), dtype=np.int64)
         self._cells[0] = self.cell
         self._heads = np.full((self.T, nv), -1, dtype=np.int64)
-        self.end_tables = {} if end_tables is None else dict(end_tables)
-        for i, v in enumerate(self.vehicles):
-            if v.end is not None and i not in self.end_tables:
-                self.end_tables[i] = ReachTable.for_cells(grid, [v.end], exact=True, max_k=self.T + 1)
+        self.end_tables = exact_end_tables(grid, self.vehicles, self.T) if end_tables is None else dict(end_tables)
         self.viability = viability if viability is not None else Viability(grid, self.T)
         self._first = [np.array(v.first_headings, dtype=np.int64) for v in self.vehicles]
         self._lx, self._ly = grid.shape

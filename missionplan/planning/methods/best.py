@@ -39,10 +39,11 @@ Pipeline (each step kept because it paid on the benchmark, see
    the label DP, twice where it does not run (looks wider than one cell, or
    more than LABEL_MAX_WORK).
 
-Speed: the variants share their set-up (``GMMRHCPlanner(shared=...)``: priorities,
-transfer tables and matrices, allocation, end/viability tables are built once
-per decomposition) and the DP is a numba kernel over the cells within reach
-of both window ends; both leave the plans unchanged (checked plan for plan).
+Speed: the variants share their set-up (:class:`missionplan.planning.methods.gmm_rhc.GMMSetup`:
+decomposition, priorities, subregion tables, allocation, built once per GMM
+setting; the end and viability tables once) and the DP is a numba kernel over
+the cells within reach of both window ends; both leave the plans unchanged
+(checked plan for plan).
 
 Measured (``python tools/bench_planner.py --random 20 --paper2 5``):
 
@@ -89,7 +90,7 @@ from missionplan.planning.improve.window_dp import SegmentImprover
 from missionplan.objective.payoff_model import payoff_of_paths
 from missionplan.planning.improve.label_dp import LabelDescent, label_construct
 from missionplan.planning.registry import PlannerOutput, register
-from missionplan.planning.methods.gmm_rhc import GMMRHCPlanner
+from missionplan.planning.methods.gmm_rhc import GMMRHCPlanner, GMMSetup
 
 VARIANTS = ({}, {"region_gain_only": True}, {"threshold": 2.0}, {"weighted_gmm": True}, {"horizon": 6})
 """GMM-RHC variants planned before choosing the best (step 2); the first is ``gmm-rhc`` itself."""
@@ -202,15 +203,15 @@ class BestPlanner:
         if steps * len(vehicles) > HUGE_LOOKS:
             windows = ()
         best, best_pay, best_info, scores = None, -1.0, {}, []
-        fitted: dict = {}                          # one decomposition per GMM setting, shared
-        shared: dict = {}                          # set-up tables shared by the variants
+        setups: dict[bool, GMMSetup] = {}          # one set-up per GMM setting, shared by the variants
         for j, kw in enumerate(variants):
-            planner = GMMRHCPlanner.from_config(self.config, shared=shared, **kw)
+            planner = GMMRHCPlanner.from_config(self.config, **kw)
             # variant 0 is GMM-RHC itself, drawn from the same generator: best >= gmm-rhc
             r = rng if j == 0 else np.random.default_rng(int(rng.integers(2 ** 31 - 1)))
-            dec_key = bool(kw.get("weighted_gmm", False))
-            out = planner.plan(grid, vehicles, steps, r, decomposition=fitted.get(dec_key))
-            fitted.setdefault(dec_key, planner.decomposition_)
+            if planner.weighted_gmm not in setups:
+                other = next(iter(setups.values()), None)      # its end and viability tables serve all
+                setups[planner.weighted_gmm] = planner.prepare(grid, vehicles, steps, r, tables_from=other)
+            out = planner.plan(grid, vehicles, steps, r, setup=setups[planner.weighted_gmm])
             pay = payoff_of_paths(grid, out.paths)
             scores.append(pay)
             if pay > best_pay:

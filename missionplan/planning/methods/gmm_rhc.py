@@ -85,14 +85,17 @@ lattice).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from missionplan.planning.stages.allocate import Allocator, prioritise, transfer_matrices
+from missionplan.planning.stages.allocate import Allocation, Allocator, Priority, prioritise, transfer_matrices
 from missionplan.planning.stages.decompose import GMMDecomposition
-from missionplan.world.grid import Grid
-from missionplan.world.reach import ReachTable
+from missionplan.world.grid import Grid, Vehicle
+from missionplan.world.reach import ReachTable, Viability
 from missionplan.planning.engine import kernels as K
-from missionplan.planning.engine.fleet import GAIN_EPS, Fleet, guide_choice, rhc_choice, target_max, value_guide
+from missionplan.planning.engine.fleet import (GAIN_EPS, Fleet, exact_end_tables, guide_choice, rhc_choice,
+                                               target_max, value_guide)
 from missionplan.planning.registry import PlannerOutput, register
 
 COVER_TIME_FACTOR = 1.0
@@ -106,44 +109,76 @@ ENTRY_MOVES = 1
 """A subregion counts as entered once one of its cells worth a look is this many moves away."""
 
 
+@dataclass(frozen=True, eq=False)
+class GMMSetup:
+    """GMM-RHC's set-up of one problem (grid, ``vehicles``, T = ``steps``) for one fitted
+    decomposition (Sect. 3.2-3.3), built once by :func:`build_setup` and shared by planners that
+    differ only in their RHC policy (``best``'s restarts): the same plans, built once.
+
+    ``priority`` (Eq. 25-28), per subregion in priority order its ``region_tables`` (transfer
+    ReachTables), ``region_idx`` (flat cell indices) and ``region_weights`` ((n + 1,) 0/1 masks with
+    the Fleet's sentinel); the ``allocation`` (Eq. 29-32) by the EA ``weights``; the Fleet's
+    ``end_tables`` and ``viability`` (Eq. 17); ``ideal_tau`` the smallest look of the ideal plan
+    (Eq. 9; tau_T at threshold 1).
+    """
+
+    vehicles: tuple[Vehicle, ...]
+    steps: int
+    decomposition: GMMDecomposition
+    priority: Priority
+    region_tables: tuple[ReachTable, ...]
+    region_idx: tuple[np.ndarray, ...]
+    region_weights: tuple[np.ndarray, ...]
+    weights: tuple[float, float]
+    allocation: Allocation
+    end_tables: dict[int, ReachTable]
+    viability: Viability
+    ideal_tau: float
+
+
+def build_setup(grid: Grid, vehicles, steps: int, decomposition: GMMDecomposition,
+                weights: tuple[float, float] = (0.7, 0.3), tables_from: GMMSetup | None = None) -> GMMSetup:
+    """Sect. 3.3 on a fitted ``decomposition``: priorities, subregion tables, the allocation that
+    minimises EA with ``weights`` (the paper's), the Fleet's end and viability tables (taken from
+    ``tables_from``, a set-up of the same problem, when given) and tau_T's unit."""
+    vehicles, steps = tuple(vehicles), int(steps)
+    pri = prioritise(grid, decomposition.subregions_)
+    tables = tuple(ReachTable(grid, m) for m in pri.cells)
+    if tables_from is not None:
+        if (tables_from.vehicles, tables_from.steps) != (vehicles, steps):
+            raise ValueError("tables_from is the set-up of another problem")
+        ends, via = tables_from.end_tables, tables_from.viability
+    else:
+        ends, via = exact_end_tables(grid, vehicles, steps), Viability(grid, steps)
+    mats = transfer_matrices(grid, vehicles, tables, pri.cells, ends)
+    allocation = Allocator(weights).fit(*mats, pri.L).allocation_
+    return GMMSetup(vehicles, steps, decomposition, pri, tables,
+                    tuple(np.flatnonzero(m) for m in pri.cells), tuple(np.append(m.astype(float), 0.0) for m in pri.cells),
+                    tuple(weights), allocation, ends, via, ideal_tau(grid, steps * len(vehicles)))
+
+
 class GMMRHCPlanner:
     """The GMM-RHC planner (Sect. 3). Parameters from ``PlannerConfig``; after :meth:`plan`:
-    ``decomposition_``, ``priority_``, ``allocation_``, ``region_tables_``.
+    ``setup_`` (:class:`GMMSetup`: decomposition, priorities, allocation, tables).
 
-    ``shared``: a dict in which :meth:`prepare` keeps its set-up (priorities, subregion tables,
-    transfer matrices, allocations, the Fleet's end and viability tables), keyed by the
-    decomposition, for planners that differ only in their RHC policy (``best``'s variants): the
-    same plans, built once. ``weighted_gmm`` (fit p*g on cells instead of sampled p) is off for the
-    paper's method; the ``best`` planner may switch it on. ``threshold``: tau_T in units of
-    the ideal plan's smallest look (None: tau = 0, every cell worth a look); ``done_fraction``:
-    a subregion is done when its excess over tau_T drops to this fraction of the initial one
-    (None: to the excess left after one more look at every cell; module docstring).
+    ``weighted_gmm`` (fit p*g on cells instead of sampled p) is off for the paper's method; the
+    ``best`` planner may switch it on. ``threshold``: tau_T in units of the ideal plan's smallest
+    look (None: tau = 0, every cell worth a look). ``region_gain_only``: the RHC inside a
+    subregion counts only the increments there (module docstring; a ``best`` restart).
     """
 
     def __init__(self, horizon: int = 4, max_components: int = 8, samples: int = 10000,
                  weights: tuple[float, float] = (0.7, 0.3), dilation: tuple[float, float] = (1.0, 1.0),
-                 weighted_gmm: bool = False, done_fraction: float | None = None,
-                 cover_time_factor: float = COVER_TIME_FACTOR, threshold: float | None = DONE_THRESHOLD,
-                 order: str = "priority", allocation_rank: int = 0, region_gain_only: bool = False,
-                 allocation_objective: str = "EA", outside_weight: float | None = None,
-                 stay_in_region: bool = False, shared: dict | None = None):
+                 weighted_gmm: bool = False, threshold: float | None = DONE_THRESHOLD,
+                 region_gain_only: bool = False):
         self.horizon = int(horizon)
         self.max_components = int(max_components)
         self.samples = int(samples)
         self.weights = tuple(weights)
         self.dilation = tuple(dilation)
         self.weighted_gmm = bool(weighted_gmm)
-        self.done_fraction = done_fraction
-        self.cover_time_factor = float(cover_time_factor)
         self.threshold = threshold
-        self.order = order
-        self.allocation_rank = int(allocation_rank)
         self.region_gain_only = bool(region_gain_only)
-        self.allocation_objective = allocation_objective
-        self.stay_in_region = bool(stay_in_region)
-        # weight of increments outside the current subregion in its RHC (1: all looks, 0: region only)
-        self.outside_weight = (0.0 if region_gain_only else 1.0) if outside_weight is None else float(outside_weight)
-        self.shared = shared
 
     @classmethod
     def from_config(cls, config, **kw) -> "GMMRHCPlanner":
@@ -153,175 +188,183 @@ class GMMRHCPlanner:
         params.update(kw)                   # variants may override the scenario's values
         return cls(**params)
 
-    def _nearest_chain(self, grid: Grid, vehicle, route: list[int]) -> list[int]:
-        """Visiting order by nearest next subregion (lattice transfer time) from the start."""
-        left, out = list(route), []
-        cells = [grid.flat(vehicle.start)]
-        while left:
-            d = [min(int(self.region_tables_[k].dist_[:, c].min()) for c in cells[-1:]) for k in left]
-            k = left.pop(int(np.argmin(d)))
-            out.append(k)
-            cells.append(int(np.flatnonzero(self.priority_.cells[k])[0]))
-        return out
-
-    # ------------------------------------------------------------------ stages
-    def prepare(self, grid: Grid, vehicles, steps: int, rng: np.random.Generator, decomposition=None) -> Fleet:
-        """Sect. 3.2-3.3: decomposition (or a given fitted one), priorities, tables, allocation
-        (the ``allocation_rank``-th best by EA, 0 = the paper's); returns the Fleet."""
-        sh = self.shared if self.shared is not None else {}
-        dec = decomposition if decomposition is not None else GMMDecomposition(
-            self.max_components, self.samples, dilation=self.dilation, weighted=self.weighted_gmm).fit(grid, rng)
-        key = id(dec)
-        if self.shared is not None:
-            sh.setdefault("keep", []).append(dec)          # ids stay unique while the cache lives
-        if ("pri", key) not in sh:
-            pri = prioritise(grid, dec.subregions_)
-            sh["pri", key] = (pri, [ReachTable(grid, m) for m in pri.cells])
-        pri, tables = sh["pri", key]
-        ends, via = sh.get("fleet", (None, None))
-        fleet = Fleet(grid, vehicles, steps, end_tables=ends, viability=via, rng=rng)
-        sh.setdefault("fleet", (dict(fleet.end_tables), fleet.viability))
-        if ("mats", key) not in sh:
-            sh["mats", key] = transfer_matrices(grid, vehicles, tables, pri.cells, fleet.end_tables)
-        mats = sh["mats", key]
-        akey = ("alloc", key, self.allocation_objective, tuple(self.weights))
-        if akey not in sh:
-            if self.allocation_objective == "detect-time":       # not the paper (a best variant)
-                sh[akey] = Allocator(self.weights, detect_weights=pri.R, horizon=steps).fit(*mats, pri.L)
-            else:
-                sh[akey] = Allocator(self.weights).fit(*mats, pri.L)
-        allocator = sh[akey]
-        alloc = allocator.ranked_[min(self.allocation_rank, len(allocator.ranked_) - 1)]
-        self.decomposition_, self.priority_, self.allocation_, self.region_tables_ = dec, pri, alloc, tables
-        return fleet
+    def prepare(self, grid: Grid, vehicles, steps: int, rng: np.random.Generator,
+                tables_from: GMMSetup | None = None) -> GMMSetup:
+        """Sect. 3.2-3.3: the decomposition fitted with ``rng``, then :func:`build_setup`."""
+        dec = GMMDecomposition(self.max_components, self.samples, dilation=self.dilation,
+                               weighted=self.weighted_gmm).fit(grid, rng)
+        return build_setup(grid, vehicles, steps, dec, self.weights, tables_from)
 
     def plan(self, grid: Grid, vehicles, steps: int, rng: np.random.Generator, progress=None,
-             decomposition=None) -> PlannerOutput:
+             setup: GMMSetup | None = None) -> PlannerOutput:
         """Sect. 3.4, Table 1: the concurrent RHC over the allocated subregions (engine rules: module
-        docstring)."""
-        fleet = self.prepare(grid, vehicles, steps, rng, decomposition)
-        pri, alloc = self.priority_, self.allocation_
-        weights = [np.append(m.astype(float), 0.0) for m in pri.cells]
-        ow = self.outside_weight
-        rhc_weights = [None if ow == 1.0 else np.where(w > 0, 1.0, ow) for w in weights]
-        region_idx = [np.flatnonzero(m) for m in pri.cells]
-        queue = [list(r) for r in alloc.routes]
-        if self.order == "nearest":
-            queue = [self._nearest_chain(grid, v, r) for v, r in zip(vehicles, queue)]
-        entered = [None] * len(vehicles)         # step at which the current subregion was entered
-        idle_until = [0] * len(vehicles)         # an idle UAV looks for a subregion to adopt again from then
-        guides: dict = {}
-        tau = 0.0 if self.threshold is None else float(self.threshold) * ideal_tau(grid, steps * len(vehicles))
-        if self.done_fraction is None:           # the excess left after one more look at every cell
-            once = fleet.value * fleet.q
-            limit = [subregion_excess(once, idx, tau) for idx in region_idx]
+        docstring), on ``setup`` when given (a set-up of this problem with this planner's GMM and
+        allocation settings), else on one prepared with ``rng``."""
+        if setup is None:
+            setup = self.prepare(grid, vehicles, steps, rng)
         else:
-            limit = [self.done_fraction * subregion_excess(fleet.value, idx, tau) for idx in region_idx]
-
-        finished: set = set()                    # done subregions stay done (the increments only shrink)
-
-        def done(k: int) -> bool:
-            if k in finished:
-                return True
-            if subregion_excess(fleet.value, region_idx[k], tau) <= limit[k] + GAIN_EPS:
-                finished.add(k)
-                return True
-            return False
-
-        def entry_table(k: int):
-            """Transfer table to subregion k's cells worth a look, built on first use (kept: a UAV
-            arriving where a teammate has been meanwhile starts its RHC there all the same)."""
-            if ("entry", k) not in guides:
-                guides["entry", k] = _entry_table(grid, pri.cells[k], fleet.value, tau)
-            return guides["entry", k]
-
-        def whole_map(i, cand):
-            h, s = rhc_choice(fleet, i, cand, self.horizon)
-            if s > GAIN_EPS:
-                return h
-            gd = guides.get("map")
-            if gd is None or target_max(fleet, gd) <= GAIN_EPS:
-                gd = guides["map"] = value_guide(fleet)
-            return guide_choice(fleet, i, cand, gd) if gd is not None else h
-
-        def moves_to(fl: Fleet, j: int, k: int) -> int:
-            """Least moves of UAV j to subregion k (0 once it has entered it)."""
-            if queue[j] and queue[j][0] == k and entered[j] is not None:
-                return 0
-            return self.region_tables_[k].moves(int(fl.head[j]), int(fl.cell[j]))
-
-        def adopt(fl: Fleet, i: int):
-            """The undone subregion where UAV i adds most per step (patch_rate), or None."""
-            working: dict = {}                     # subregion -> teammates working on it
-            for j, q in enumerate(queue):
-                if j != i and q:
-                    working.setdefault(q[0], []).append(j)
-            best, bk = 0.0, None
-            for k in range(len(region_idx)):
-                if done(k):
-                    continue
-                d = moves_to(fl, i, k)
-                if d >= fl.remaining:
-                    continue
-                n_w, _ = K.region_worth(fl.value, region_idx[k], tau)
-                cap = sum(max(0, fl.remaining - moves_to(fl, j, k)) for j in working.get(k, ()))
-                if n_w <= cap:
-                    continue
-                v = fl.value[region_idx[k]]
-                r = patch_rate(v[v >= tau], d, fl.remaining, cap)
-                if r > best:
-                    best, bk = r, k
-            return bk
-
-        def policy(fl: Fleet, i: int, cand: np.ndarray) -> int:
-            while queue[i]:
-                k = queue[i][0]
-                spent = 0 if entered[i] is None else fl.t - entered[i]
-                if done(k) or spent > self.cover_time_factor * pri.L[k] + self.horizon:
-                    queue[i].pop(0)
-                    entered[i] = None
-                    continue
-                break
-            if not queue[i]:
-                k = adopt(fl, i) if fl.t >= idle_until[i] else None
-                if k is None:
-                    if fl.t >= idle_until[i]:
-                        idle_until[i] = fl.t + self.horizon    # look again after one horizon
-                    return whole_map(i, cand)
-                queue[i].append(k)
-            k = queue[i][0]
-            if entered[i] is None:
-                gd = entry_table(k)
-                if gd is None or gd.moves(int(fl.head[i]), int(fl.cell[i])) <= ENTRY_MOVES:
-                    entered[i] = fl.t
-                else:
-                    return guide_choice(fl, i, cand, gd)
-            elif self.stay_in_region and not pri.cells[k][fl.cell[i]] and \
-                    int(self.region_tables_[k].dist_[:, fl.cell[i]].min()) > self.horizon:
-                return guide_choice(fl, i, cand, self.region_tables_[k])   # drifted off: fly back
-            h, s = rhc_choice(fl, i, cand, self.horizon, weight=rhc_weights[k])
-            if s > GAIN_EPS:
-                return h
-            gd = guides.get(k)
-            if gd is None or target_max(fleet, gd, weights[k]) <= GAIN_EPS:
-                gd = guides[k] = value_guide(fl, weights[k])
-            if gd is None:
-                queue[i].pop(0)
-                entered[i] = None
-                return policy(fl, i, cand)
-            return guide_choice(fl, i, cand, gd)
-
+            self._check_setup(setup, vehicles, steps)
+        fleet = Fleet(grid, vehicles, steps, end_tables=setup.end_tables, viability=setup.viability, rng=rng)
+        tau = 0.0 if self.threshold is None else float(self.threshold) * setup.ideal_tau
+        policy = SubregionRHC(setup, fleet, tau, self.horizon, self.region_gain_only)
         paths = fleet.run(policy, progress)
-        info = {
-            "subregions": [
-                dict(self.decomposition_.subregions_[k].to_dict(grid.cell_size_m), priority=j,
-                     R=round(float(pri.R[j]), 6), L=round(float(pri.L[j]), 2), EP=float(pri.EP[j]))
-                for j, k in enumerate(pri.order)
-            ],
-            "allocation": {"routes": [list(r) for r in alloc.routes], "EA": round(alloc.EA, 3),
-                           "EA_i": [round(float(x), 3) for x in alloc.EA_i], "method": alloc.method},
-        }
-        return PlannerOutput(paths, info)
+        self.setup_ = setup
+        return PlannerOutput(paths, plan_info(grid, setup))
+
+    def _check_setup(self, setup: GMMSetup, vehicles, steps: int) -> None:
+        dec = setup.decomposition
+        mine = (self.max_components, self.samples, self.dilation, self.weighted_gmm, self.weights)
+        if (dec.max_components, dec.samples, dec.dilation, dec.weighted, setup.weights) != mine:
+            raise ValueError("the set-up was built with other GMM or allocation settings than this planner's")
+        if (setup.vehicles, setup.steps) != (tuple(vehicles), int(steps)):
+            raise ValueError("the set-up is that of another problem (vehicles or steps)")
+
+
+def plan_info(grid: Grid, setup: GMMSetup) -> dict:
+    """``Plan.extra`` of a GMM-RHC plan: the subregions in priority order (Eq. 25-28) and the
+    allocation (Eq. 29-32)."""
+    pri, alloc = setup.priority, setup.allocation
+    return {
+        "subregions": [
+            dict(setup.decomposition.subregions_[k].to_dict(grid.cell_size_m), priority=j,
+                 R=round(float(pri.R[j]), 6), L=round(float(pri.L[j]), 2), EP=float(pri.EP[j]))
+            for j, k in enumerate(pri.order)
+        ],
+        "allocation": {"routes": [list(r) for r in alloc.routes], "EA": round(alloc.EA, 3),
+                       "EA_i": [round(float(x), 3) for x in alloc.EA_i], "method": alloc.method},
+    }
+
+
+class SubregionRHC:
+    """The policy of one GMM-RHC plan (Sect. 3.4, Table 1; engine rules: module docstring), a
+    ``policy(fleet, i, cand)`` for :meth:`Fleet.run`.
+
+    Every UAV works through its queue of subregions (the allocation's route, in priority order):
+    it flies the entry transfer to a subregion's cells worth a look, then the N-step RHC (Eq.
+    33-34) until the subregion is done or its coverage time is up; with an empty queue it adopts
+    the undone subregion where it adds most per step, or runs the RHC on the whole map.
+
+    State of the run: ``queue[i]`` UAV i's subregions left, ``entered[i]`` the step it entered
+    the current one (None before), ``idle_until[i]`` when an idle UAV looks for one to adopt
+    again, ``finished`` the subregions found done, the guide tables built so far.
+    """
+
+    def __init__(self, setup: GMMSetup, fleet: Fleet, tau: float, horizon: int, region_gain_only: bool = False):
+        self.setup = setup
+        self.tau = float(tau)
+        self.horizon = int(horizon)
+        self.region_gain_only = bool(region_gain_only)
+        self.queue = [list(r) for r in setup.allocation.routes]
+        self.entered: list[int | None] = [None] * len(setup.vehicles)
+        self.idle_until = [0] * len(setup.vehicles)
+        self.finished: set[int] = set()             # done subregions stay done (the increments only shrink)
+        once = fleet.value * fleet.q                # done: the excess left after one more look at every cell
+        self.limit = [subregion_excess(once, idx, self.tau) for idx in setup.region_idx]
+        self.entry_tables: dict[int, ReachTable | None] = {}
+        self.region_guides: dict[int, ReachTable | None] = {}
+        self.map_guide: ReachTable | None = None
+
+    def __call__(self, fl: Fleet, i: int, cand: np.ndarray) -> int:
+        k = self._current(fl, i)
+        if k is None:
+            return self._whole_map(fl, i, cand)
+        if self.entered[i] is None:
+            gd = self._entry_table(fl, k)
+            if gd is not None and gd.moves(int(fl.head[i]), int(fl.cell[i])) > ENTRY_MOVES:
+                return guide_choice(fl, i, cand, gd)
+            self.entered[i] = fl.t
+        return self._cover(fl, i, cand, k)
+
+    def done(self, k: int, value: np.ndarray) -> bool:
+        """Whether subregion k is done: its excess over tau_T is down to its limit (module docstring)."""
+        if k in self.finished:
+            return True
+        if subregion_excess(value, self.setup.region_idx[k], self.tau) <= self.limit[k] + GAIN_EPS:
+            self.finished.add(k)
+            return True
+        return False
+
+    def _current(self, fl: Fleet, i: int) -> int | None:
+        """UAV i's subregion now: done or timed-out ones are dropped; an idle UAV adopts one (at most
+        once per horizon); None: none, fly the whole-map RHC."""
+        queue = self.queue[i]
+        while queue:
+            k = queue[0]
+            spent = 0 if self.entered[i] is None else fl.t - self.entered[i]
+            if not (self.done(k, fl.value) or spent > COVER_TIME_FACTOR * self.setup.priority.L[k] + self.horizon):
+                return k
+            queue.pop(0)
+            self.entered[i] = None
+        if fl.t < self.idle_until[i]:
+            return None
+        k = self._adopt(fl, i)
+        if k is None:
+            self.idle_until[i] = fl.t + self.horizon        # look again after one horizon
+            return None
+        queue.append(k)
+        return k
+
+    def _entry_table(self, fl: Fleet, k: int) -> ReachTable | None:
+        """Transfer table to subregion k's cells worth a look, built on first use (kept: a UAV
+        arriving where a teammate has been meanwhile starts its RHC there all the same)."""
+        if k not in self.entry_tables:
+            self.entry_tables[k] = _entry_table(fl.grid, self.setup.priority.cells[k], fl.value, self.tau)
+        return self.entry_tables[k]
+
+    def _cover(self, fl: Fleet, i: int, cand: np.ndarray, k: int) -> int:
+        """The RHC inside subregion k (Eq. 33-34); towards its richest cells when the horizon sees
+        nothing there; the next subregion when nothing is left in it."""
+        weight = self.setup.region_weights[k]
+        h, s = rhc_choice(fl, i, cand, self.horizon, weight=weight if self.region_gain_only else None)
+        if s > GAIN_EPS:
+            return h
+        gd = self.region_guides.get(k)
+        if gd is None or target_max(fl, gd, weight) <= GAIN_EPS:
+            gd = self.region_guides[k] = value_guide(fl, weight)
+        if gd is None:
+            self.queue[i].pop(0)
+            self.entered[i] = None
+            return self(fl, i, cand)
+        return guide_choice(fl, i, cand, gd)
+
+    def _whole_map(self, fl: Fleet, i: int, cand: np.ndarray) -> int:
+        """The RHC on the whole map; towards the richest remaining cells when the horizon sees nothing."""
+        h, s = rhc_choice(fl, i, cand, self.horizon)
+        if s > GAIN_EPS:
+            return h
+        gd = self.map_guide
+        if gd is None or target_max(fl, gd) <= GAIN_EPS:
+            gd = self.map_guide = value_guide(fl)
+        return guide_choice(fl, i, cand, gd) if gd is not None else h
+
+    def _moves_to(self, fl: Fleet, j: int, k: int) -> int:
+        """Least moves of UAV j to subregion k (0 once it has entered it)."""
+        if self.queue[j] and self.queue[j][0] == k and self.entered[j] is not None:
+            return 0
+        return self.setup.region_tables[k].moves(int(fl.head[j]), int(fl.cell[j]))
+
+    def _adopt(self, fl: Fleet, i: int) -> int | None:
+        """The undone subregion where UAV i adds most per step (:func:`patch_rate`), or None."""
+        working: dict[int, list[int]] = {}          # subregion -> teammates working on it
+        for j, q in enumerate(self.queue):
+            if j != i and q:
+                working.setdefault(q[0], []).append(j)
+        best, best_k = 0.0, None
+        for k, idx in enumerate(self.setup.region_idx):
+            if self.done(k, fl.value):
+                continue
+            d = self._moves_to(fl, i, k)
+            if d >= fl.remaining:
+                continue
+            n_worth, _ = K.region_worth(fl.value, idx, self.tau)
+            cap = sum(max(0, fl.remaining - self._moves_to(fl, j, k)) for j in working.get(k, ()))
+            if n_worth <= cap:
+                continue
+            v = fl.value[idx]
+            r = patch_rate(v[v >= self.tau], d, fl.remaining, cap)
+            if r > best:
+                best, best_k = r, k
+        return best_k
 
 
 def ideal_tau(grid: Grid, looks: int) -> float:
