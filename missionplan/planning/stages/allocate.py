@@ -37,10 +37,6 @@ from missionplan.world.grid import Grid
 MAX_EXHAUSTIVE = 200_000
 """Largest number of assignments N_u^K searched exhaustively."""
 
-RANKED = 8
-"""Allocations kept in ``Allocator.ranked_`` (best EA first), for restarts."""
-
-
 @dataclass(frozen=True)
 class Priority:
     """Eq. 25-28 for the kept subregions, in priority order."""
@@ -105,46 +101,34 @@ class Allocator:
     Call :meth:`fit` with the transfer-time matrices (in steps):
     ``start_to (U, K)``, ``between (K, K)`` (row: from), ``to_end (K, U)``
     (zeros for UAVs without an end), ``start_to_end (U,)`` and the coverage
-    times ``L (K,)``; the result is ``allocation_``, and ``ranked_`` the best
-    RANKED allocations by EA (exhaustive search; else just the one).
+    times ``L (K,)``; the result is ``allocation_`` (on ties in EA, the first
+    assignment in the exhaustive enumeration).
     """
 
-    def __init__(self, weights: tuple[float, float] = (0.7, 0.3), max_exhaustive: int = MAX_EXHAUSTIVE,
-                 detect_weights: np.ndarray | None = None, horizon: int | None = None):
+    def __init__(self, weights: tuple[float, float] = (0.7, 0.3), max_exhaustive: int = MAX_EXHAUSTIVE):
         self.weights = (float(weights[0]), float(weights[1]))
         self.max_exhaustive = int(max_exhaustive)
-        # not the paper: with detect_weights (R_k) minimise sum_k R_k min(T, arrival_k + L_k / 2)
-        self.detect_weights = None if detect_weights is None else np.asarray(detect_weights, dtype=float)
-        self.horizon = horizon
 
-    def objective(self, ea_i: np.ndarray, mid: np.ndarray | None = None) -> np.ndarray:
-        """EA = lambda_1 max_i EA_i + lambda_2 sum_i EA_i (Eq. 31-32), over the last axis; or, with
-        ``detect_weights``, the probability-weighted mean time at which each subregion is searched."""
-        if self.detect_weights is not None and mid is not None:
-            T = float(self.horizon) if self.horizon is not None else np.inf
-            return (np.minimum(mid, T) * self.detect_weights).sum(axis=-1)
+    def objective(self, ea_i: np.ndarray) -> np.ndarray:
+        """EA = lambda_1 max_i EA_i + lambda_2 sum_i EA_i (Eq. 31-32), over the last axis."""
         return self.weights[0] * ea_i.max(axis=-1) + self.weights[1] * ea_i.sum(axis=-1)
 
-    def completion_times(self, assign: np.ndarray, start_to, between, to_end, start_to_end, L,
-                         with_mid: bool = False):
-        """EA_i (Eq. 29-30) of assignments ``assign (M, K)`` (UAV per subregion): (M, U);
-        with ``with_mid`` also the mid-coverage time of every subregion (M, K)."""
+    def completion_times(self, assign: np.ndarray, start_to, between, to_end, start_to_end, L) -> np.ndarray:
+        """EA_i (Eq. 29-30) of assignments ``assign (M, K)`` (UAV per subregion): (M, U)."""
         M, K = assign.shape
         U = start_to.shape[0]
         t = np.zeros((M, U))
-        mid = np.zeros((M, K))
         last = np.full((M, U), -1, dtype=np.int64)
         rows = np.arange(M)
         for k in range(K):                          # priority order
             u = assign[:, k]
             prev = last[rows, u]
             trans = np.where(prev < 0, start_to[u, k], between[np.maximum(prev, 0), k])
-            mid[:, k] = t[rows, u] + trans + 0.5 * L[k]
             t[rows, u] += trans + L[k]
             last[rows, u] = k
         uu = np.broadcast_to(np.arange(U), (M, U))
         fin = np.where(last < 0, start_to_end[uu], to_end[np.maximum(last, 0), uu])
-        return (t + fin, mid) if with_mid else t + fin
+        return t + fin
 
     def fit(self, start_to, between, to_end, start_to_end, L) -> "Allocator":
         """Find the allocation minimising EA (exhaustive, or insertion above ``max_exhaustive``)."""
@@ -154,49 +138,34 @@ class Allocator:
         if K == 0:
             ea = start_to_end.copy()
             self.allocation_ = Allocation(tuple(() for _ in range(U)), ea, float(self.objective(ea)), "none")
-            self.ranked_ = [self.allocation_]
             return self
         if U ** K <= self.max_exhaustive:
             M = U ** K
             digits = (np.arange(M)[:, None] // (U ** np.arange(K))[None, :]) % U
-            pool: list = []                          # (obj, index, assignment, EA_i) of the best few
+            obj = np.inf
             chunk = 50_000
             for s in range(0, M, chunk):
                 a = digits[s:s + chunk]
-                ea_i, mid = self.completion_times(a, start_to, between, to_end, start_to_end, L, with_mid=True)
-                obj = self.objective(ea_i, mid)
-                top = np.argsort(obj, kind="stable")[:RANKED]
-                pool += [(float(obj[j]), s + int(j), a[j].copy(), ea_i[j].copy()) for j in top]
-            pool.sort(key=lambda r: (r[0], r[1]))
-            pool = pool[:RANKED]
-            obj, _, assign, ea = pool[0]
+                ea_i = self.completion_times(a, start_to, between, to_end, start_to_end, L)
+                objs = self.objective(ea_i)
+                j = int(np.argmin(objs))
+                if objs[j] < obj:                   # ties: the earlier assignment
+                    obj, assign, ea = float(objs[j]), a[j].copy(), ea_i[j].copy()
             method = "exhaustive"
-            self.ranked_ = [self._allocation(r[2], r[3], r[0], method, U) for r in pool]
         else:
             assign = np.zeros(K, dtype=np.int64)
             for k in range(K):
                 trial = np.repeat(assign[None, :k + 1], U, axis=0)
                 trial[:, k] = np.arange(U)
-                ea_i, mid = self.completion_times(trial, start_to[:, :k + 1], between[:k + 1, :k + 1],
-                                                  to_end[:k + 1], start_to_end, L[:k + 1], with_mid=True)
-                saved = self.detect_weights
-                if saved is not None:
-                    self.detect_weights = saved[:k + 1]
-                assign[k] = int(np.argmin(self.objective(ea_i, mid)))
-                self.detect_weights = saved
-            ea, mid = self.completion_times(assign[None], start_to, between, to_end, start_to_end, L, with_mid=True)
-            ea = ea[0]
-            obj = float(self.objective(ea[None], mid)[0])
+                ea_i = self.completion_times(trial, start_to[:, :k + 1], between[:k + 1, :k + 1],
+                                             to_end[:k + 1], start_to_end, L[:k + 1])
+                assign[k] = int(np.argmin(self.objective(ea_i)))
+            ea = self.completion_times(assign[None], start_to, between, to_end, start_to_end, L)[0]
+            obj = float(self.objective(ea[None])[0])
             method = "insertion"
-        self.allocation_ = self._allocation(assign, ea, obj, method, U)
-        if method != "exhaustive":
-            self.ranked_ = [self.allocation_]
-        return self
-
-    @staticmethod
-    def _allocation(assign, ea, obj, method, U) -> Allocation:
         routes = tuple(tuple(int(k) for k in np.flatnonzero(assign == u)) for u in range(U))
-        return Allocation(routes, ea, float(obj), method)
+        self.allocation_ = Allocation(routes, ea, obj, method)
+        return self
 
 
 def transfer_matrices(grid: Grid, vehicles, region_tables, region_cells, end_tables) -> tuple:
