@@ -13,6 +13,7 @@ from missionplan.world.grid import Grid
 from missionplan.objective.payoff_model import ideal_payoff, payoff_of_paths
 from missionplan.core.plan import MOVES, Plan, VehiclePath, headings_from_cells
 from missionplan.planning.make import make_plan
+from missionplan.planning.methods import best as B
 from missionplan.planning.improve.label_dp import LabelDescent, label_construct, label_path
 from missionplan.world.separation import MIN_SEPARATION_CELLS, closest_approach
 from missionplan.planning.validate import check_plan
@@ -141,3 +142,32 @@ def test_wide_looks_keep_window_pipeline():
     paper = make_plan(sc, method="gmm-rhc", steps=40, grid=grid, bound=False)
     assert best.extra["best"]["source"] == "variant" and best.extra["best"]["construct_payoffs"] == {}
     assert best.payoff >= paper.payoff
+
+
+@pytest.mark.parametrize("nv, T, cells, single, variants, label_rounds, constructs, windows, n_rules", [
+    (3, 100, 2500, True, 5, 2, ("forward", "reverse", "rot1"), B.WINDOWS, 0),        # the full pipeline
+    (3, 500, 2500, True, 1, 0, ("forward", "reverse"), B.WINDOWS, 1),                # > FEW_VARIANTS_LOOKS
+    (3, 100, 2500, False, 5, 0, (), B.WINDOWS * 2, 2),                               # wide looks
+    (1, 100, 2500, True, 5, 2, ("forward",), B.WINDOWS, 0),                          # one order for one UAV
+    (5, 1000, 10000, True, 5, 0, (), B.WINDOWS * 2, 2),                              # > LABEL_MAX_WORK
+    (10, 1000, 10000, True, 1, 0, (), B.LARGE_WINDOWS, 3),                           # > LARGE_LOOKS
+    (20, 2000, 40000, True, 1, 0, (), (), 4),                                        # > HUGE_LOOKS
+])
+def test_pipeline_follows_the_problem_size(nv, T, cells, single, variants, label_rounds, constructs, windows,
+                                           n_rules):
+    pipe = B.choose_pipeline(nv, T, cells, single)
+    assert pipe.variants == B.VARIANTS[:variants] and pipe.label_rounds == label_rounds
+    assert pipe.constructs == constructs and pipe.windows == windows and len(pipe.rules) == n_rules
+    assert pipe.label_dp == bool(label_rounds or constructs)
+
+
+def test_pipeline_keeps_asked_for_stages_and_is_in_the_plan():
+    assert B.choose_pipeline(3, 100, 2500, windows=()).windows == ()                  # no doubling of none
+    assert B.choose_pipeline(3, 100, 2500, label_rounds=0, constructs=()).windows == B.WINDOWS * 2
+    assert B.choose_pipeline(10, 1000, 10000, windows=()).windows == ()
+    sc = generate_scenario(3, cells=20, vehicles=2, steps=40)
+    plan = make_plan(sc, method="best", steps=40, bound=False)
+    got = plan.extra["best_pipeline"]
+    want = B.choose_pipeline(2, 40, 400).to_dict()
+    assert got == want and got["label_rounds"] == 2 and got["windows"] == [list(w) for w in B.WINDOWS]
+    assert Plan.from_dict(plan.to_dict()).extra["best_pipeline"] == want      # survives the plan JSON

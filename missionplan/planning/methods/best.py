@@ -84,6 +84,8 @@ re-checks).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from missionplan.planning.improve.window_dp import SegmentImprover
@@ -113,7 +115,8 @@ chosen variant, before the window DP (step 3a)."""
 
 CONSTRUCTS = ("forward", "reverse", "rot1", "rot2", "revrot1", "revrot2")
 """Vehicle orders of the sequential whole-horizon label DP plans (:func:`missionplan.planning.improve.label_dp.label_construct`)
-competing with the improved variant (step 3b); the first ``_n_constructs`` of them are built."""
+competing with the improved variant (step 3b); :func:`choose_pipeline` keeps as many as
+:data:`CONSTRUCT_BUDGET` allows."""
 
 CONSTRUCT_BUDGET = 2_250_000
 """Label DP work (N_u * T * cells summed over the constructs): 3 orders at 3 UAVs, T = 100 on 50x50,
@@ -155,12 +158,88 @@ def _construct_order(name: str, nv: int) -> list[int] | None:
     return order[::-1] if name.startswith("revrot") else order
 
 
+@dataclass(frozen=True)
+class Pipeline:
+    """The stages ``best`` runs on one problem (module docstring, steps 2-4), as chosen by
+    :func:`choose_pipeline`: the GMM-RHC ``variants`` planned (step 2), the label DP descent
+    ``label_rounds`` (3a; 0: none) and ``constructs`` (3b, vehicle orders, each distinct for this
+    fleet), the window DP rounds ``windows`` (step 4), and ``rules``, the size rules that cut the
+    requested stages. Stored in ``Plan.extra["best_pipeline"]``."""
+
+    variants: tuple[dict, ...]
+    label_rounds: int
+    constructs: tuple[str, ...]
+    windows: tuple[tuple[int, int], ...]
+    rules: tuple[str, ...] = ()
+
+    @property
+    def label_dp(self) -> bool:
+        """Whether the label DP stage (step 3) runs."""
+        return bool(self.label_rounds or self.constructs)
+
+    def to_dict(self) -> dict:
+        """The pipeline as JSON-ready values (``Plan.extra["best_pipeline"]``)."""
+        return {"variants": [dict(v) for v in self.variants], "label_rounds": self.label_rounds,
+                "constructs": list(self.constructs), "windows": [list(w) for w in self.windows],
+                "rules": list(self.rules)}
+
+
+def choose_pipeline(n_vehicles: int, steps: int, cells: int, single_cell_looks: bool = True,
+                    variants=VARIANTS, windows=WINDOWS, label_rounds: int = LABEL_ROUNDS,
+                    constructs=CONSTRUCTS) -> Pipeline:
+    """The stages of ``best`` for N_u = ``n_vehicles``, T = ``steps`` on a grid of ``cells`` cells: the
+    requested ones (default: the full pipeline), cut by the size rules, in this order (each named
+    in ``Pipeline.rules`` when it applies; N_u T looks, N_u T cells of label DP work):
+
+    1. looks wider than one cell: no label DP (it never won there: 4 maps, R_s = 2-3 cells);
+    2. work above :data:`LABEL_MAX_WORK`: no label DP (its time grows with the work);
+    3. no label DP and the default windows: two window-DP cycles (the second paid without it);
+    4. with the label DP (descent and constructs), looks above :data:`FEW_VARIANTS_LOOKS`: variant 0
+       only and no descent (the constructs won on every map measured there);
+    5. looks above :data:`LARGE_LOOKS`: variant 0 only, the window DP cut to :data:`LARGE_WINDOWS`;
+    6. looks above :data:`HUGE_LOOKS`: no window DP (``best`` is GMM-RHC with the tau_T rule).
+
+    Of the constructs, the first max(:data:`MIN_CONSTRUCTS`, :data:`CONSTRUCT_BUDGET` // work) are
+    kept, less those that repeat another order for this fleet size.
+    """
+    variants, windows, constructs = tuple(variants), tuple(windows), tuple(constructs)
+    label_rounds = int(label_rounds)
+    looks, work = n_vehicles * steps, n_vehicles * steps * cells
+    rules = []
+    labelled = True
+    if not single_cell_looks:
+        label_rounds, constructs, labelled = 0, (), False
+        rules.append("looks wider than a cell: no label DP")
+    elif work > LABEL_MAX_WORK:
+        labelled = False
+        rules.append(f"N_u T cells = {work} > LABEL_MAX_WORK: no label DP")
+    if not labelled:
+        label_rounds, constructs = 0, ()
+    if not (label_rounds or constructs) and windows == WINDOWS:
+        windows = WINDOWS * 2
+        rules.append("no label DP: two window-DP cycles")
+    if looks > FEW_VARIANTS_LOOKS and label_rounds and constructs:
+        variants, label_rounds = variants[:1], 0
+        rules.append(f"N_u T = {looks} > FEW_VARIANTS_LOOKS: variant 0 only, no label descent")
+    if looks > LARGE_LOOKS:
+        variants, windows = variants[:1], (LARGE_WINDOWS if windows else ())
+        rules.append(f"N_u T = {looks} > LARGE_LOOKS: variant 0 only, window DP {LARGE_WINDOWS}")
+    if looks > HUGE_LOOKS:
+        windows = ()
+        rules.append(f"N_u T = {looks} > HUGE_LOOKS: no window DP")
+    n_cons = max(MIN_CONSTRUCTS, CONSTRUCT_BUDGET // max(1, work))
+    constructs = tuple(c for c in constructs[:n_cons] if _construct_order(c, n_vehicles) is not None)
+    return Pipeline(variants, label_rounds, constructs, windows, tuple(rules))
+
+
 class BestPlanner:
     """Restarted, threshold-aware GMM-RHC plus DP improvement (module docstring).
 
-    Parameters: ``config`` (PlannerConfig), ``variants``, ``windows``.
-    Attributes after :meth:`plan`: ``scores_`` payoff of each variant,
-    ``chosen_`` index of the kept variant, ``improved_gain_``.
+    Parameters: ``config`` (PlannerConfig), the stages asked for: ``variants``, ``windows``,
+    ``label_rounds``, ``constructs`` (:func:`choose_pipeline` cuts them by the problem's size).
+    Attributes after :meth:`plan`: ``pipeline_`` the stages run, ``scores_`` payoff of each
+    variant, ``chosen_`` index of the kept variant, ``label_gain_``, ``source_`` (the variant or
+    the construct kept), ``improved_gain_`` (window DP).
     """
 
     def __init__(self, config, variants=VARIANTS, windows=WINDOWS, label_rounds=LABEL_ROUNDS, constructs=CONSTRUCTS):
@@ -170,38 +249,32 @@ class BestPlanner:
         self.variants = tuple(variants)
         self.windows = tuple(windows)
 
-    def improve_windows(self, grid, paths, vehicles, windows):
-        """Step 3: the DP rounds ``windows`` on ``paths``; returns (paths, payoff gain)."""
-        gain, log, seen = 0.0, [], {}         # log: spans changed so far; seen: log length at a size's last run
-        for window, passes in windows:
-            imp = SegmentImprover(window=window, passes=passes)
-            key = (window, passes)
-            since = None if key not in seen else log[seen[key]:]
-            if since is not None and not since:
-                continue
-            paths = imp.improve(grid, paths, vehicles, since=since)
-            log.extend(imp.changed_)
-            seen[key] = len(log)
-            gain += imp.gain_
-        return paths, gain
-
     def plan(self, grid, vehicles, steps, rng, progress=None) -> PlannerOutput:
-        """Plan every variant, keep the best, improve it (issue 9, items 1-2)."""
-        variants, windows = self.variants, self.windows
-        label_rounds, constructs_on = self.label_rounds, self.constructs
-        work = len(vehicles) * steps * grid.n
-        labelled = work <= LABEL_MAX_WORK
-        if not grid.single_cell_looks:
-            # looks wider than a cell: the label DP never won there (4 maps, R_s = 2-3 cells)
-            label_rounds, constructs_on, labelled = 0, (), False
-        if not (labelled and (label_rounds or constructs_on)) and windows == WINDOWS:
-            windows = WINDOWS * 2          # no label DP: last session's pipeline (the second cycle paid there)
-        if steps * len(vehicles) > FEW_VARIANTS_LOOKS and labelled and label_rounds and constructs_on:
-            variants, label_rounds = variants[:1], 0
-        if steps * len(vehicles) > LARGE_LOOKS:
-            variants, windows = variants[:1], (LARGE_WINDOWS if windows else ())
-        if steps * len(vehicles) > HUGE_LOOKS:
-            windows = ()
+        """Plan every variant, keep the best, improve it (module docstring, steps 2-4)."""
+        pipe = choose_pipeline(len(vehicles), steps, grid.n, grid.single_cell_looks, self.variants, self.windows,
+                               self.label_rounds, self.constructs)
+        self.pipeline_ = pipe
+        best, best_info = self.plan_variants(grid, vehicles, steps, rng, pipe.variants, progress)
+        label_gain, source, constructs = 0.0, "variant", {}
+        if pipe.label_dp:
+            if progress is not None:
+                progress(len(pipe.variants) / (len(pipe.variants) + 1), "whole-path label DP")
+            best, label_gain, source, constructs = self.label_stage(grid, vehicles, steps, best, pipe)
+        best, gain = self.improve_windows(grid, best, vehicles, pipe.windows)
+        self.label_gain_ = label_gain
+        self.improved_gain_ = gain
+        self.source_ = source
+        info = dict(best_info)
+        info["best"] = {"variant": dict(pipe.variants[self.chosen_]),
+                        "variant_payoffs": [round(s, 6) for s in self.scores_],
+                        "label_gain": round(label_gain, 6), "construct_payoffs": constructs, "source": source,
+                        "dp_gain": round(gain, 6)}
+        info["best_pipeline"] = pipe.to_dict()
+        return PlannerOutput(best, info)
+
+    def plan_variants(self, grid, vehicles, steps, rng, variants, progress=None) -> tuple[list, dict]:
+        """Step 2: every GMM-RHC variant on a set-up shared per GMM setting; returns the paths and the
+        info of the best (``scores_``, ``chosen_``)."""
         best, best_pay, best_info, scores = None, -1.0, {}, []
         setups: dict[bool, GMMSetup] = {}          # one set-up per GMM setting, shared by the variants
         for j, kw in enumerate(variants):
@@ -219,38 +292,41 @@ class BestPlanner:
             if progress is not None:
                 progress((j + 1) / (len(variants) + 1), f"variant {j + 1}/{len(variants)}")
         self.scores_ = scores
-        label_gain, source = 0.0, "variant"
-        constructs = {}
-        if labelled and (label_rounds or constructs_on):
-            if progress is not None:
-                progress(len(variants) / (len(variants) + 1), "whole-path label DP")
-            if label_rounds:
-                ld = LabelDescent(rounds=label_rounds)
-                best = ld.improve(grid, best, vehicles)
-                label_gain = ld.gain_
-            best_pay = payoff_of_paths(grid, best)
-            nv = len(vehicles)
-            n_cons = max(MIN_CONSTRUCTS, CONSTRUCT_BUDGET // max(1, work))
-            for name in constructs_on[:n_cons]:
-                order = _construct_order(name, nv)
-                if order is None:
-                    continue
-                paths = label_construct(grid, vehicles, steps, order=order)
-                if paths is None:
-                    continue
-                pay = payoff_of_paths(grid, paths)
-                constructs[name] = round(pay, 6)
-                if pay > best_pay:
-                    best, best_pay, source = paths, pay, f"construct-{name}"
-        best, gain = self.improve_windows(grid, best, vehicles, windows)
-        self.label_gain_ = label_gain
-        self.improved_gain_ = gain
-        self.source_ = source
-        info = dict(best_info)
-        info["best"] = {"variant": dict(variants[self.chosen_]), "variant_payoffs": [round(s, 6) for s in scores],
-                        "label_gain": round(label_gain, 6), "construct_payoffs": constructs, "source": source,
-                        "dp_gain": round(gain, 6)}
-        return PlannerOutput(best, info)
+        return best, best_info
+
+    def label_stage(self, grid, vehicles, steps, paths, pipe: Pipeline) -> tuple[list, float, str, dict]:
+        """Step 3: the label DP descent on ``paths``, then the constructs competing with the result;
+        returns (paths, descent gain, source, {construct: payoff})."""
+        gain, source, payoffs = 0.0, "variant", {}
+        if pipe.label_rounds:
+            ld = LabelDescent(rounds=pipe.label_rounds)
+            paths = ld.improve(grid, paths, vehicles)
+            gain = ld.gain_
+        best_pay = payoff_of_paths(grid, paths)
+        for name in pipe.constructs:
+            built = label_construct(grid, vehicles, steps, order=_construct_order(name, len(vehicles)))
+            if built is None:
+                continue
+            pay = payoff_of_paths(grid, built)
+            payoffs[name] = round(pay, 6)
+            if pay > best_pay:
+                paths, best_pay, source = built, pay, f"construct-{name}"
+        return paths, gain, source, payoffs
+
+    def improve_windows(self, grid, paths, vehicles, windows):
+        """Step 4: the DP rounds ``windows`` on ``paths``; returns (paths, payoff gain)."""
+        gain, log, seen = 0.0, [], {}         # log: spans changed so far; seen: log length at a size's last run
+        for window, passes in windows:
+            imp = SegmentImprover(window=window, passes=passes)
+            key = (window, passes)
+            since = None if key not in seen else log[seen[key]:]
+            if since is not None and not since:
+                continue
+            paths = imp.improve(grid, paths, vehicles, since=since)
+            log.extend(imp.changed_)
+            seen[key] = len(log)
+            gain += imp.gain_
+        return paths, gain
 
 
 @register("best", description="GMM-RHC with T-aware subregion rule, restarts and exact DP path improvement")
