@@ -51,7 +51,7 @@ module exists. A scenario picks its method with ``[planner] method``
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Callable
 
 
 

@@ -39,14 +39,6 @@ def _ordered(records: Sequence[Record]) -> list[str]:
     return order + rest
 
 
-def _ideal_curve(recs: Sequence[Record]) -> np.ndarray | None:
-    ideal = [r for r in recs if r.method == IDEAL and r.ok and r.curve]
-    if ideal:
-        return np.asarray(ideal[0].curve)
-    other = [r for r in recs if r.ok and r.ideal_curve]
-    return np.asarray(other[0].ideal_curve) if other else None
-
-
 def payoff_versus_time(records: Sequence[Record], steps: int, scenario: str | None = None,
                        title: str | None = None) -> Figure:
     """Fig. 11: the group's payoff P_M^t (Eq. 8) versus t, one curve per method, ideal as a

@@ -123,11 +123,6 @@ class Grid:
         """Start cells (N_u, 2)."""
         return np.array([v.start for v in self.vehicles], dtype=np.int64).reshape(-1, 2)
 
-    @property
-    def end_cells(self) -> list[tuple[int, int] | None]:
-        """End cell of each vehicle or None."""
-        return [v.end for v in self.vehicles]
-
     def flat(self, cells: np.ndarray) -> np.ndarray:
         """Flat index of cells ``[..., 2]``."""
         cells = np.asarray(cells, dtype=np.int64)
@@ -143,11 +138,6 @@ class Grid:
         cells = np.asarray(cells)
         return (cells[..., 0] >= 0) & (cells[..., 0] < self.shape[0]) & \
                (cells[..., 1] >= 0) & (cells[..., 1] < self.shape[1])
-
-    def with_vehicles(self, vehicles: tuple[Vehicle, ...]) -> "Grid":
-        """The same world with another fleet (e.g. one vehicle for a sub-problem)."""
-        from dataclasses import replace
-        return replace(self, vehicles=tuple(vehicles))
 
     # ------------------------------------------------------------ construction
     @classmethod

@@ -41,7 +41,6 @@ from missionplan.world.separation import MIN_SEPARATION_CELLS, closest_approach
 _NEXT = np.array([next_headings(h) for h in range(8)], dtype=np.int64)
 """Headings after heading h (turn rule), (8, 3)."""
 
-_NO_CELLS = np.zeros(0, dtype=np.int64)
 _NO_WEIGHT = np.zeros(1)
 
 GAIN_EPS = 1e-15
@@ -281,13 +280,12 @@ class Fleet:
 
 
 def sequence_gains(fleet: Fleet, i: int, horizon: int, weight: np.ndarray | None = None,
-                   first: np.ndarray | None = None, taken: set[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   first: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Scores of every N-step heading sequence of vehicle i (Eq. 33): ``(H (S, N), score (S,))``.
 
     The score sums the increments (Eq. 7) the sequence's looks collect, a cell
     looked at twice gaining (1-g) less the second time; only the admissible
-    prefix of a sequence counts (grid, X^R, end/viability), and the first move
-    must avoid ``taken``. ``weight`` (n + 1,) multiplies cell values (a
+    prefix of a sequence counts (grid, X^R, end/viability). ``weight`` (n + 1,) multiplies cell values (a
     subregion mask, say); ``first`` restricts the first heading.
     """
     N = max(1, min(int(horizon), fleet.remaining))
@@ -302,8 +300,6 @@ def sequence_gains(fleet: Fleet, i: int, horizon: int, weight: np.ndarray | None
     H, cells, static_ok, cov, qpow, depth = geo
     k_left = fleet.remaining - 1 - np.arange(N)
     ok = static_ok & fleet.state_ok(i, H, cells, k_left[None, :])
-    if taken:
-        ok[:, 0] &= ~np.isin(cells[:, 0], list(taken))
     ok = np.cumprod(ok, axis=1).astype(bool)
     value = fleet.value if weight is None else fleet.value * weight
     okc = ok if depth is None else np.take_along_axis(ok, depth, axis=1)
@@ -407,11 +403,11 @@ def first_scores(fleet: Fleet, i: int, horizon: int, weight: np.ndarray | None, 
     if fleet._single_uniform:
         qpow = _repeat_pattern(first_t, N, fleet.uniform_q)[1]
         return K.first_scores_single(cand, N, qpow, c0, fleet._lx, fleet._ly, fleet.move_ok, fleet.value, w, use_w,
-                                     rem, *fleet._feas[i], _NO_CELLS, 0)
+                                     rem, *fleet._feas[i])
     H, cells, static_ok, cov, qpow, depth = _cached_geometry(fleet, first_t, c0, N)
     has_depth = depth is not None
     return K.first_scores_geo(H, cells, static_ok, cov, qpow, depth if has_depth else cells, has_depth, len(first_t),
-                              fleet.value, w, use_w, fleet.remaining, *fleet._feas[i], _NO_CELLS, 0)
+                              fleet.value, w, use_w, fleet.remaining, *fleet._feas[i])
 
 
 def rhc_choice(fleet: Fleet, i: int, cand: np.ndarray, horizon: int, weight: np.ndarray | None = None,

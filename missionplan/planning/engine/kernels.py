@@ -230,13 +230,13 @@ def candidates_compact(hs, c, moves_left, lx, ly, move_ok, kind, dist, holes, fi
 
 @njit(cache=True)
 def first_scores_single(first, N, qpow, c0, lx, ly, move_ok, value, weight, use_weight, remaining,
-                        kind, dist, holes, final, has_final, k_, hist, stationary, taken, n_taken):  # pragma: no cover
+                        kind, dist, holes, final, has_final, k_, hist, stationary):  # pragma: no cover
     """Best score per first heading of the N-step sequences (Eq. 33) for one-cell looks and one g.
 
     The sequences are those of ``motion.heading_sequences(first, N)`` (first heading, then turns
     -1/0/+1, the last varying fastest), ``qpow (S, N)`` their repeat factors
     (``rhc._repeat_pattern``); each is scored over its admissible prefix (grid, ``move_ok``,
-    Eq. 17, the first move off ``taken``), -inf where the first move is not admissible. The turn
+    Eq. 17), -inf where the first move is not admissible. The turn
     tree is walked depth first, so a shared prefix is evaluated once and a dead prefix ends its
     subtree (all its sequences score the prefix). Below 8 steps the running prefix sum plus the
     zeros of the dead tail is exactly numpy's row sum (sequential from -0.0); from 8 steps on,
@@ -286,11 +286,6 @@ def first_scores_single(first, N, qpow, c0, lx, ly, move_ok, value, weight, use_
                 ok = False
             elif not feasible(kind, dist, holes, final, has_final, k_, hist, stationary, remaining - 1 - j, h, cell):
                 ok = False
-            elif j == 0:
-                for t in range(n_taken):
-                    if taken[t] == cell:
-                        ok = False
-                        break
         if ok:
             v = value[cell] * weight[cell] if use_weight else value[cell]
             buf[j] = v * qpow[base[j + 1], j]
@@ -327,8 +322,7 @@ def first_scores_single(first, N, qpow, c0, lx, ly, move_ok, value, weight, use_
             j -= 1
 @njit(cache=True)
 def first_scores_geo(H, cells, static_ok, cov, qpow, depth, has_depth, nfirst, value, weight, use_weight,
-                     remaining, kind, dist, holes, final, has_final, k_, hist, stationary, taken,
-                     n_taken):  # pragma: no cover
+                     remaining, kind, dist, holes, final, has_final, k_, hist, stationary):  # pragma: no cover
     """:func:`first_scores_single` from a cached sequence geometry (rhc._sequence_geometry):
     looks wider than a cell, gains summed in the geometry's (sorted) cover order."""
     S, N = H.shape
@@ -346,11 +340,6 @@ def first_scores_geo(H, cells, static_ok, cov, qpow, depth, has_depth, nfirst, v
                 elif not feasible(kind, dist, holes, final, has_final, k_, hist, stationary,
                                   remaining - 1 - j, H[s, j], cells[s, j]):
                     alive = False
-                elif j == 0:
-                    for t in range(n_taken):
-                        if taken[t] == cells[s, 0]:
-                            alive = False
-                            break
             ok[j] = alive
         if not ok[0]:
             continue

@@ -8,4 +8,6 @@
 Importing this package registers all of them.
 """
 
-from missionplan.planning.methods import baselines, best, gmm_rhc  # noqa: F401
+from missionplan.planning.methods import baselines, best, gmm_rhc
+
+__all__ = ("baselines", "best", "gmm_rhc")
