@@ -11,7 +11,8 @@ import pytest
 from missionplan.objective.bounds import certified_bound
 from missionplan.study.generate import generate_scenario
 from missionplan.world.grid import Grid
-from missionplan.planning.improve.window_dp import NEG, SegmentImprover, _viterbi
+from missionplan.planning.improve.lattice_dp import NEG
+from missionplan.planning.improve.window_dp import SegmentImprover, _viterbi
 from missionplan.world.separation import CLOSE, MIN_SEPARATION_CELLS, closest_approach
 from missionplan.objective.payoff_model import payoff_of_paths
 from missionplan.core.plan import MOVES

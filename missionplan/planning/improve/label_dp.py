@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from missionplan.world.grid import Grid
-from missionplan.planning.improve.window_dp import _HEADING_LUT, _MOVES, NEG, _backtrack, _mark_blocked, _sweep_box
+from missionplan.planning.improve.lattice_dp import HEADING_LUT, MOVE_XY, NEG, backtrack, mark_blocked, sweep_box
 from missionplan.world.separation import CLOSE
 
 def _counts(grid: Grid, flat: list[np.ndarray]) -> np.ndarray:
@@ -87,7 +87,7 @@ def _label_dp(val, rep, bit_of, W, mok, init, ax, ay, ex, ey, Lm, ox, oy, sx, sy
     set of remembered cells (``bit_of[c]`` >= 0, a bitset of ``W`` words) its partial path has looked
     at, and a look at a cell already in the set gains ``rep[c]`` instead of ``val[c]`` (Eq. 7: the
     second look is worth (1 - g) of the first). Others' cells and too-close moves are forbidden
-    (:func:`missionplan.planning.improve.window_dp._mark_blocked`). Returns the scores (8, lx, ly) after the last move and the turn
+    (:func:`missionplan.planning.improve.lattice_dp.mark_blocked`). Returns the scores (8, lx, ly) after the last move and the turn
     (-1/0/+1) taken into each state at each move.
     """
     wx, wy = val.shape
@@ -105,13 +105,13 @@ def _label_dp(val, rep, bit_of, W, mok, init, ax, ay, ex, ey, Lm, ox, oy, sx, sy
     blk = np.zeros((8, wx, wy), dtype=np.bool_)
     one = np.uint64(1)
     for k in range(Lm):
-        xa, xb, ya, yb = _sweep_box(k, Lm, ax, ay, ex, ey, wx, wy, free_end)
-        _mark_blocked(blk, k, ox, oy, sx, sy, oh, close, True)
+        xa, xb, ya, yb = sweep_box(k, Lm, ax, ay, ex, ey, wx, wy, free_end)
+        mark_blocked(blk, k, ox, oy, sx, sy, oh, close, True)
         nb[:] = NEG
         for h in range(8):
             if k == 0 and not init[h]:
                 continue
-            dx, dy = _MOVES[h, 0], _MOVES[h, 1]
+            dx, dy = MOVE_XY[h, 0], MOVE_XY[h, 1]
             hm, hp = (h + 7) % 8, (h + 1) % 8
             for x in range(xa, xb + 1):
                 px = x - dx
@@ -152,7 +152,7 @@ def _label_dp(val, rep, bit_of, W, mok, init, ax, ay, ex, ey, Lm, ox, oy, sx, sy
                         nbits[h, x, y, w] = bits[hh, px, py, w]
                     if bc >= 0:
                         nbits[h, x, y, bc >> 6] |= one << np.uint64(bc & 63)
-        _mark_blocked(blk, k, ox, oy, sx, sy, oh, close, False)
+        mark_blocked(blk, k, ox, oy, sx, sy, oh, close, False)
         best, nb = nb, best
         bits, nbits = nbits, bits
     return best, back
@@ -177,7 +177,7 @@ def label_path(grid: Grid, val: np.ndarray, rep: np.ndarray, vehicle, steps: int
     no = len(others)
     oth = np.array([f[1:T] for f in others], dtype=np.int64).reshape(no, T - 1)
     osrc = np.array([f[0:T - 1] for f in others], dtype=np.int64).reshape(no, T - 1)
-    oh = _HEADING_LUT[oth // ly - osrc // ly + 1, oth % ly - osrc % ly + 1]
+    oh = HEADING_LUT[oth // ly - osrc // ly + 1, oth % ly - osrc % ly + 1]
     init = np.zeros(8, dtype=np.bool_)
     init[list(vehicle.first_headings)] = True
     has_end = vehicle.end is not None
@@ -195,7 +195,7 @@ def label_path(grid: Grid, val: np.ndarray, rep: np.ndarray, vehicle, steps: int
         hb, xb, yb = np.unravel_index(int(np.argmax(best)), best.shape)
         if best[hb, xb, yb] <= NEG / 2:
             return None
-    cells = _backtrack(back, int(hb), int(xb), int(yb), 0, 0, ly)
+    cells = backtrack(back, int(hb), int(xb), int(yb), 0, 0, ly)
     return np.concatenate([[s], cells]).astype(np.int64)
 
 

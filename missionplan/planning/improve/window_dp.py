@@ -19,12 +19,8 @@ import numpy as np
 from numba import njit
 
 from missionplan.world.grid import Grid
-from missionplan.core.plan import MOVES
+from missionplan.planning.improve.lattice_dp import HEADING_LUT, MOVE_XY, NEG, backtrack, mark_blocked, sweep_box
 from missionplan.world.separation import CLOSE
-
-NEG = -1e300
-"""Score of unreachable DP states."""
-
 
 class SegmentImprover:
     """Window-by-window exact DP improvement (see module docstring).
@@ -130,7 +126,7 @@ class SegmentImprover:
         osrc = np.array([f[a:b] for f in others], dtype=np.int64).reshape(no, Lm)
         ax, ay = int(path[a] // ly) - x0, int(path[a] % ly) - y0
         ex, ey = (-1, -1) if free_end else (int(path[b] // ly) - x0, int(path[b] % ly) - y0)
-        oh = _HEADING_LUT[oth // ly - osrc // ly + 1, oth % ly - osrc % ly + 1]   # the others' headings
+        oh = HEADING_LUT[oth // ly - osrc // ly + 1, oth % ly - osrc % ly + 1]   # the others' headings
         best, back = _viterbi(sub, mok, h_a, ax, ay, ex, ey, Lm, oth // ly - x0, oth % ly - y0,
                               osrc // ly - x0, osrc % ly - y0, oh, CLOSE, free_end)
         best = best.reshape(8, -1)
@@ -150,7 +146,7 @@ class SegmentImprover:
                 hb = int(np.argmax(best[:, qb]))
         if best[hb, qb] <= NEG / 2:
             return None
-        cells = _backtrack(back, int(hb), int(qb) // wy, int(qb) % wy, x0, y0, ly)
+        cells = backtrack(back, int(hb), int(qb) // wy, int(qb) % wy, x0, y0, ly)
         if np.array_equal(cells, seg_old):
             return None
         # exact payoff change (Eq. 8), including repeated looks: only the cells whose look count changes
@@ -161,51 +157,9 @@ class SegmentImprover:
         return cells, delta
 
 
-_HEADING_LUT = -np.ones((3, 3), dtype=np.int64)
-_HEADING_LUT[MOVES[:, 0] + 1, MOVES[:, 1] + 1] = np.arange(8)
-
-
 def _heading(c_from: int, c_to: int, ly: int) -> int:
     """Heading index (plan.MOVES) of the lattice move between two flat cells."""
-    return int(_HEADING_LUT[int(c_to // ly - c_from // ly) + 1, int(c_to % ly - c_from % ly) + 1])
-
-
-_MOVES = np.ascontiguousarray(MOVES, dtype=np.int64)
-
-
-@njit(cache=True)
-def _sweep_box(k, Lm, ax, ay, ex, ey, wx, wy, free_end):  # pragma: no cover
-    """Cells a lattice DP must sweep at move k of Lm: within Chebyshev distance k + 1 of the start
-    (ax, ay) and, with an end cell, Lm - k - 1 of it (ex, ey); the rest reach nothing."""
-    xa, xb = max(0, ax - k - 1), min(wx - 1, ax + k + 1)
-    ya, yb = max(0, ay - k - 1), min(wy - 1, ay + k + 1)
-    if not free_end:
-        rest = Lm - k - 1
-        xa, xb = max(xa, ex - rest), min(xb, ex + rest)
-        ya, yb = max(ya, ey - rest), min(yb, ey + rest)
-    return xa, xb, ya, yb
-
-
-@njit(cache=True)
-def _mark_blocked(blk, k, ox, oy, sx, sy, oh, close, value):  # pragma: no cover
-    """Set ``blk[h, x, y]`` to ``value`` for the states (heading, cell) the move into which at move k is
-    forbidden by the other vehicles: their cells (Eq. 14) and moves closer than the separation rule."""
-    no = ox.shape[0]
-    _, wx, wy = blk.shape
-    for o in range(no):
-        cx, cy = ox[o, k], oy[o, k]
-        if 0 <= cx < wx and 0 <= cy < wy:
-            for h in range(8):
-                blk[h, cx, cy] = value
-        ho = oh[o, k]
-        for h in range(8):
-            dx, dy = _MOVES[h, 0], _MOVES[h, 1]
-            for rx in range(-2, 3):
-                for ry in range(-2, 3):
-                    if close[h, ho, rx + 2, ry + 2]:
-                        x, y = sx[o, k] + rx + dx, sy[o, k] + ry + dy
-                        if 0 <= x < wx and 0 <= y < wy:
-                            blk[h, x, y] = value
+    return int(HEADING_LUT[int(c_to // ly - c_from // ly) + 1, int(c_to % ly - c_from % ly) + 1])
 
 
 @njit(cache=True)
@@ -230,10 +184,10 @@ def _viterbi(gain, mok, h_a, ax, ay, ex, ey, Lm, ox, oy, sx, sy, oh, close, free
     for k in range(Lm):
         nb = np.full((8, wx, wy), NEG)
         add = k < Lm - 1 or free_end
-        xa, xb, ya, yb = _sweep_box(k, Lm, ax, ay, ex, ey, wx, wy, free_end)
-        _mark_blocked(blk, k, ox, oy, sx, sy, oh, close, True)
+        xa, xb, ya, yb = sweep_box(k, Lm, ax, ay, ex, ey, wx, wy, free_end)
+        mark_blocked(blk, k, ox, oy, sx, sy, oh, close, True)
         for h in range(8):
-            dx, dy = _MOVES[h, 0], _MOVES[h, 1]
+            dx, dy = MOVE_XY[h, 0], MOVE_XY[h, 1]
             hm, hp = (h + 7) % 8, (h + 1) % 8
             for x in range(xa, xb + 1):
                 px = x - dx
@@ -257,19 +211,6 @@ def _viterbi(gain, mok, h_a, ax, ay, ex, ey, Lm, ox, oy, sx, sy, oh, close, free
                         continue
                     nb[h, x, y] = m + gain[x, y] if add else m
                     back[k, h, x, y] = j
-        _mark_blocked(blk, k, ox, oy, sx, sy, oh, close, False)
+        mark_blocked(blk, k, ox, oy, sx, sy, oh, close, False)
         best = nb
     return best, back
-
-
-def _backtrack(back, h, x, y, x0, y0, ly):
-    """Flat grid cells of the DP's best segment ending in state (h, x, y) of the box."""
-    Lm = back.shape[0]
-    cells = np.empty(Lm, dtype=np.int64)
-    for k in range(Lm - 1, -1, -1):
-        cells[k] = (x + x0) * ly + (y + y0)
-        turn = int(back[k, h, x, y])
-        x -= int(MOVES[h, 0])
-        y -= int(MOVES[h, 1])
-        h = (h + turn) % 8
-    return cells
