@@ -42,8 +42,10 @@ CLEARANCE_CELLS = 2
 """Chebyshev radius around every start/end cell that no building may cover,
 so a turn-limited vehicle always has room for its first and last moves
 (1 on grids smaller than 16 cells)."""
-MIN_SEPARATION_CELLS = 3
-"""Minimum Chebyshev distance between two starts (and between two ends)."""
+ENDPOINT_SPACING_CELLS = 3
+"""Chebyshev distance in cells kept between two start cells (and between two end cells) when they
+are drawn, shrunk to 2 and 1 when they do not fit; not the separation rule between moving
+vehicles (``world.separation.MIN_SEPARATION_CELLS``, 0.8 cell)."""
 MAX_TRIES = 400
 FEASIBLE_TRIES = 50
 """Redraws of ends, buildings and headings until every vehicle can fly exactly T steps."""
@@ -187,7 +189,7 @@ class ScenarioGenerator:
         """Start cells (N_u, 2): along the bottom edge (paper-2: the south-west corner, 4 cells apart)."""
         n, nv = self.cells, self.vehicles
         if self.like == "paper-2":
-            gap = max(MIN_SEPARATION_CELLS, min(4, (n - 4) // max(nv, 1)))
+            gap = max(ENDPOINT_SPACING_CELLS, min(4, (n - 4) // max(nv, 1)))
             xs = 2 + gap * np.arange(nv)
             if xs[-1] <= n - 3:
                 return np.column_stack([xs, np.full(nv, 2)])
@@ -201,7 +203,7 @@ class ScenarioGenerator:
         n = self.cells
         reach = max(1, int(0.8 * (self.steps - 8)))
         lo, hi = self.clearance, n - self.clearance
-        for sep in (MIN_SEPARATION_CELLS, 2, 1):
+        for sep in (ENDPOINT_SPACING_CELLS, 2, 1):
             chosen: list[np.ndarray] = []
             for start in starts:
                 box_lo = np.maximum(lo, start - reach)
@@ -268,9 +270,9 @@ def bump_map(centres: np.ndarray, mu: np.ndarray, sig: np.ndarray, rot: np.ndarr
 
 def _spread_cells(rng: np.random.Generator, k: int, xr: tuple[int, int], yr: tuple[int, int],
                   wide: tuple[int, int]) -> np.ndarray:
-    """k distinct cells in [xr) x [yr), pairwise Chebyshev distance >= MIN_SEPARATION_CELLS
+    """k distinct cells in [xr) x [yr), pairwise Chebyshev distance >= ENDPOINT_SPACING_CELLS
     (when they do not fit, the y range widens to ``wide`` and the separation shrinks)."""
-    for sep in (MIN_SEPARATION_CELLS, 2, 1):
+    for sep in (ENDPOINT_SPACING_CELLS, 2, 1):
         chosen: list[np.ndarray] = []
         for _ in range(MAX_TRIES):
             c = np.array([rng.integers(*xr), rng.integers(*yr)])
