@@ -360,8 +360,29 @@ def parse_scenario(data: dict, path: str | Path | None = None, base_dir: str | P
     root.check_typos({"name", "seed", "area", "target", "sensor", "flight", "buildings", "vehicles", "planner"})
     name = root.string("name", path.stem if path is not None else "scenario")
     seed = root.num("seed", 0, integer=True, lo=0)
+    area = _area(root.sub("area"))
+    t = root.sub("target")
+    if target is None:
+        target, map_path = _load_map(path, t, area.cells)
+    else:
+        target, map_path = _check_map(np.asarray(target), "target", t, area.cells), None
+    s = root.sub("sensor")
+    s.check_typos({"detection_probability", "fov_radius_m"})
+    sensor = Sensor(s.num("detection_probability", lo=0.0, hi=1.0, lo_open=True), s.num("fov_radius_m", lo=0.0, lo_open=True))
+    f = root.sub("flight")
+    f.check_typos({"altitude_m", "steps", "speed_m_s"})
+    flight = Flight(f.num("altitude_m", lo=0.0, lo_open=True), f.num("steps", lo=1, integer=True),
+                    f.num("speed_m_s", lo=0.0, lo_open=True))
+    buildings = _buildings(data, path)
+    vehicles = _vehicles(data, path, area)
+    planner = _planner(root.sub("planner", required=False))
+    scen = Scenario(name, seed, area, target, sensor, flight, buildings, vehicles, planner, path, map_path)
+    _check_vehicle_cells(scen, path)
+    return scen
 
-    a = root.sub("area")
+
+def _area(a: _Reader) -> Area:
+    """The ``[area]`` table (spec: area; Eq. 1's grid)."""
     a.check_typos({"origin", "cell_size_m", "cells"})
     o = a.sub("origin")
     origin = Origin(o.num("lat", lo=-90, hi=90), o.num("lon", lo=-180, hi=180), o.num("alt_amsl_m", 0.0))
@@ -369,38 +390,30 @@ def parse_scenario(data: dict, path: str | Path | None = None, base_dir: str | P
     cells = a.pair("cells", lo=1, integer=True)
     if cells[0] * cells[1] > 4_000_000:
         raise a.fail("cells", f"{cells[0]}x{cells[1]} is too large (at most 4,000,000 cells)")
-    area = Area(origin, cell, cells)
+    return Area(origin, cell, cells)
 
-    t = root.sub("target")
-    if target is None:
-        target, map_path = _load_map(path, t, cells)
-    else:
-        target, map_path = _check_map(np.asarray(target), "target", t, cells), None
 
-    s = root.sub("sensor")
-    s.check_typos({"detection_probability", "fov_radius_m"})
-    sensor = Sensor(s.num("detection_probability", lo=0.0, hi=1.0, lo_open=True), s.num("fov_radius_m", lo=0.0, lo_open=True))
-
-    f = root.sub("flight")
-    f.check_typos({"altitude_m", "steps", "speed_m_s"})
-    flight = Flight(f.num("altitude_m", lo=0.0, lo_open=True), f.num("steps", lo=1, integer=True),
-                    f.num("speed_m_s", lo=0.0, lo_open=True))
-
-    raw_b = data.get("buildings", [])
-    if not isinstance(raw_b, list):
+def _buildings(data: dict, path: Path | None) -> tuple[Building, ...]:
+    """The ``[[buildings]]`` tables (none: an open field)."""
+    raw = data.get("buildings", [])
+    if not isinstance(raw, list):
         raise ScenarioError(path, "buildings", "must be an array of tables ([[buildings]])")
-    buildings = []
-    for i, b in enumerate(raw_b):
+    out = []
+    for i, b in enumerate(raw):
         if not isinstance(b, dict):
             raise ScenarioError(path, f"buildings[{i}]", "must be a table")
-        buildings.append(_building(_Reader(path, b, f"buildings[{i}]")))
+        out.append(_building(_Reader(path, b, f"buildings[{i}]")))
+    return tuple(out)
 
-    raw_v = data.get("vehicles")
-    if not isinstance(raw_v, list) or not raw_v:
+
+def _vehicles(data: dict, path: Path | None, area: Area) -> tuple[VehicleSpec, ...]:
+    """The ``[[vehicles]]`` tables: at least one, distinct ids, start and end inside the area."""
+    raw = data.get("vehicles")
+    if not isinstance(raw, list) or not raw:
         raise ScenarioError(path, "vehicles", "at least one [[vehicles]] table is required")
-    vehicles = []
+    out = []
     seen: dict[int, int] = {}
-    for i, v in enumerate(raw_v):
+    for i, v in enumerate(raw):
         if not isinstance(v, dict):
             raise ScenarioError(path, f"vehicles[{i}]", "must be a table")
         vr = _Reader(path, v, f"vehicles[{i}]")
@@ -414,12 +427,14 @@ def parse_scenario(data: dict, path: str | Path | None = None, base_dir: str | P
         end = vr.pair("end_m", None)
         if end is not None:
             _in_area(vr, "end_m", end, area)
-        heading = vr.num("start_heading_deg", None)
-        vehicles.append(VehicleSpec(vid, start, end, heading))
+        out.append(VehicleSpec(vid, start, end, vr.num("start_heading_deg", None)))
+    return tuple(out)
 
-    p = root.sub("planner", required=False)
+
+def _planner(p: _Reader) -> PlannerConfig:
+    """The optional ``[planner]`` table; keys beyond the known ones go to ``PlannerConfig.extra``."""
     known = {"method", "horizon", "max_components", "samples", "weights", "dilation"}
-    planner = PlannerConfig(
+    return PlannerConfig(
         method=p.string("method", "gmm-rhc"),
         horizon=p.num("horizon", 4, lo=1, hi=12, integer=True),
         max_components=p.num("max_components", 8, lo=1, hi=64, integer=True),
@@ -429,10 +444,6 @@ def parse_scenario(data: dict, path: str | Path | None = None, base_dir: str | P
         extra={k: v for k, v in p.table.items() if k not in known},
         method_given=p.has("method"),
     )
-
-    scen = Scenario(name, seed, area, target, sensor, flight, tuple(buildings), tuple(vehicles), planner, path, map_path)
-    _check_vehicle_cells(scen, path)
-    return scen
 
 
 def _check_vehicle_cells(scen: Scenario, path: Path | None) -> None:
