@@ -241,6 +241,10 @@ def first_scores_single(first, N, qpow, c0, lx, ly, move_ok, value, weight, use_
     subtree (all its sequences score the prefix). Below 8 steps the running prefix sum plus the
     zeros of the dead tail is exactly numpy's row sum (sequential from -0.0); from 8 steps on,
     :func:`pairwise_sum` of the row is used.
+
+    One function on purpose (the hot loop of every RHC decision): moving the leaf score or the
+    set-up into helper kernels, even with ``inline="always"``, made it 20-30 % slower (measured
+    at N = 4 / 6 / 9 on a 50x50 map, issue 15).
     """
     nfirst = first.shape[0]
     per = 1
@@ -320,6 +324,8 @@ def first_scores_single(first, N, qpow, c0, lx, ly, move_ok, value, weight, use_
             if j == 0:
                 return out
             j -= 1
+
+
 @njit(cache=True)
 def first_scores_geo(H, cells, static_ok, cov, qpow, depth, has_depth, nfirst, value, weight, use_weight,
                      remaining, kind, dist, holes, final, has_final, k_, hist, stationary):  # pragma: no cover
