@@ -21,10 +21,11 @@ Arguments:
 - ``progress``  optional callable ``progress(fraction, message)``.
 
 It returns a list of paths, or a :class:`PlannerOutput` (paths plus an
-``info`` dict, e.g. the GMM subregions, that :func:`make_plan` stores in
-``Plan.extra``). :func:`make_plan` builds the Grid, runs the planner, checks
-the result against the contract (:func:`missionplan.planning.validate.check_plan`) for
-flyable methods, and fills payoff, ideal payoff, efficiency and runtime.
+``info`` dict, e.g. the GMM subregions, that ``make_plan`` stores in
+``Plan.extra``). :func:`missionplan.planning.make.make_plan` builds the Grid, runs the
+planner, checks the result against the contract
+(:func:`missionplan.planning.validate.check_plan`) for flyable methods, and fills payoff,
+ideal payoff, efficiency and runtime.
 
 Building blocks for new planners (the baselines reuse them):
 
@@ -39,20 +40,24 @@ Building blocks for new planners (the baselines reuse them):
   hill-climbing on dP (Eq. 7).
 - :class:`missionplan.world.reach.ReachTable`: shortest transfer to a cell set and
   exact-time arrival (``path_from``); :class:`missionplan.world.reach.Viability`.
+- :mod:`missionplan.planning.stages`: the GMM decomposition and the subregion
+  allocation of GMM-RHC (Eq. 18-32); :mod:`missionplan.planning.improve`: the
+  whole-path label DP and the window DP, improvers of finished paths.
 - :mod:`missionplan.objective.payoff_model`: increments, payoff, ideal paths.
 
-Methods registered here: ``gmm-rhc`` (the paper, :mod:`.gmm_rhc`) and ``best``
-(missionplan's improved planner, :mod:`.best`; restarts and DP improvement on
-top of GMM-RHC); others register themselves from :mod:`.baselines` when that
-module exists. A scenario picks its method with ``[planner] method``
-(default ``gmm-rhc``, the paper's, per the spec).
+The methods live in :mod:`missionplan.planning.methods`, one module each, and
+register themselves when that package is imported (``make_plan``'s module does):
+``gmm-rhc`` (the paper, :mod:`missionplan.planning.methods.gmm_rhc`), ``best``
+(missionplan's improved planner on top of GMM-RHC, :mod:`missionplan.planning.methods.best`)
+and the paper's baselines (:mod:`missionplan.planning.methods.baselines`). A
+scenario picks its method with ``[planner] method``; when it names none,
+``make_plan`` uses ``best`` (:data:`missionplan.planning.make.DEFAULT_METHOD`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Callable
-
 
 
 @dataclass(frozen=True)
@@ -80,6 +85,7 @@ class PlannerSpec:
 
 PLANNERS: dict[str, PlannerSpec] = {}
 """Registered methods by name."""
+
 
 def register(name: str, *, flyable: bool = True, description: str = "") -> Callable:
     """Decorator registering a planner function under ``name`` (see the module docstring)."""

@@ -233,9 +233,9 @@ def first_scores_single(first, N, qpow, c0, lx, ly, move_ok, value, weight, use_
                         kind, dist, holes, final, has_final, k_, hist, stationary):  # pragma: no cover
     """Best score per first heading of the N-step sequences (Eq. 33) for one-cell looks and one g.
 
-    The sequences are those of ``motion.heading_sequences(first, N)`` (first heading, then turns
+    The sequences are those of ``world.reach.heading_sequences(first, N)`` (first heading, then turns
     -1/0/+1, the last varying fastest), ``qpow (S, N)`` their repeat factors
-    (``rhc._repeat_pattern``); each is scored over its admissible prefix (grid, ``move_ok``,
+    (``fleet._repeat_pattern``); each is scored over its admissible prefix (grid, ``move_ok``,
     Eq. 17), -inf where the first move is not admissible. The turn
     tree is walked depth first, so a shared prefix is evaluated once and a dead prefix ends its
     subtree (all its sequences score the prefix). Below 8 steps the running prefix sum plus the
@@ -329,7 +329,7 @@ def first_scores_single(first, N, qpow, c0, lx, ly, move_ok, value, weight, use_
 @njit(cache=True)
 def first_scores_geo(H, cells, static_ok, cov, qpow, depth, has_depth, nfirst, value, weight, use_weight,
                      remaining, kind, dist, holes, final, has_final, k_, hist, stationary):  # pragma: no cover
-    """:func:`first_scores_single` from a cached sequence geometry (rhc._sequence_geometry):
+    """:func:`first_scores_single` from a cached sequence geometry (fleet._sequence_geometry):
     looks wider than a cell, gains summed in the geometry's (sorted) cover order."""
     S, N = H.shape
     M = cov.shape[1]
@@ -366,7 +366,7 @@ def first_scores_geo(H, cells, static_ok, cov, qpow, depth, has_depth, nfirst, v
 
 @njit(cache=True)
 def rhc_pick(per_first, cand, h0):  # pragma: no cover
-    """The choice rule of rhc.rhc_choice on the per-first-heading scores: ``(best, first top index,
+    """The choice rule of fleet.rhc_choice on the per-first-heading scores: ``(best, first top index,
     number of tops, whether h0 is a top)``; tops score >= best - 1e-18 - 1e-9 |best|."""
     best = per_first[0]
     for j in range(1, per_first.shape[0]):
@@ -388,7 +388,7 @@ def rhc_pick(per_first, cand, h0):  # pragma: no cover
 
 @njit(cache=True)
 def guide_pick(cand, c, ly, dist, value, fp):  # pragma: no cover
-    """Index into ``cand`` of the transfer step (rhc.guide_choice): least guide distance, then the
+    """Index into ``cand`` of the transfer step (fleet.guide_choice): least guide distance, then the
     largest look gain, then the first."""
     best = -1
     bd = np.int64(0)

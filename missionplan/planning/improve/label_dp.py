@@ -20,7 +20,7 @@ and the separation rule (:mod:`missionplan.world.separation`).
   replaced in turn when the plan's payoff grows (never worse, stays valid);
 - :func:`label_construct`: a plan built vehicle after vehicle.
 
-Tried and dropped (measured on 4-8 random maps, see ``planners/best.py``):
+Tried and dropped (measured on 4-8 random maps, see :mod:`missionplan.planning.methods.best`):
 Lagrangian multipliers on revisited cells for the plain DP (it keeps circling,
 never beat the incumbent), a receding-horizon policy with a 20-30 move DP
 look-ahead (5-8 % below the GMM-RHC variants), and kick-and-repair iterated

@@ -39,6 +39,11 @@ Pipeline (each step kept because it paid on the benchmark, see
    the label DP, twice where it does not run (looks wider than one cell, or
    more than LABEL_MAX_WORK).
 
+Which of these stages a problem gets follows from its size alone
+(:func:`choose_pipeline`, each rule in its docstring); the plan records the
+stages run in ``Plan.extra["best_pipeline"]`` (a :class:`Pipeline`) and what
+each gained in ``Plan.extra["best"]``.
+
 Speed: the variants share their set-up (:class:`missionplan.planning.methods.gmm_rhc.GMMSetup`:
 decomposition, priorities, subregion tables, allocation, built once per GMM
 setting; the end and viability tables once) and the DP is a numba kernel over
