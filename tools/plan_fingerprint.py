@@ -18,7 +18,8 @@ changed one bound's repr while every plan matched). "ALL" hashes the plans only.
 machine (numpy 2.4, scikit-learn 1.9, scipy 1.17, numba 0.68); other library
 versions may pick other k-means seeds, so on another set-up record a reference
 with ``--save`` before changing the planner and ``--check`` after. The whole
-``--bound --check`` takes about 2.5 minutes here (best is half of it).
+``--bound --check`` takes 1.5 minutes here when the machine is idle, 2.5 under load (best is
+half of it).
 
 Usage::
 
