@@ -68,7 +68,8 @@ def bench_upload(binary, defaults, sizes, speedup, repeat, timeout):
     from upload_peers import MavsdkGround, close_cache, upload_mavproxy_style, upload_missionplan, waypoint_mission
 
     from sitl.mavlink.link import Link
-    from sitl.gcs.transfer import MissionClient, compare_items
+    from sitl.gcs.transfer import MissionClient
+    from sitl.gcs.verify import compare_items
 
     home = (1, -35.363261, 149.165230, 584.0, 0.0)
     s = ap.ArduPilotSITL(binary, defaults, [home], speedup=speedup, first_instance="auto")

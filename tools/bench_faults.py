@@ -50,7 +50,9 @@ from upload_peers import waypoint_mission  # noqa: E402
 
 from sitl.mavlink.link import Link, LinkError  # noqa: E402
 from sitl.launch.relay import Impairment, UdpRelay  # noqa: E402
-from sitl.gcs.transfer import NO_PROGRESS_TIMEOUT_S, MissionClient, TransferError, compare_items  # noqa: E402
+from sitl.gcs.transfer import MissionClient, TransferError  # noqa: E402
+from sitl.gcs.transfer_engine import NO_PROGRESS_TIMEOUT_S  # noqa: E402
+from sitl.gcs.verify import compare_items  # noqa: E402
 from sitl.vehicle import SimFleet, VehicleConfig  # noqa: E402
 
 N_ITEMS = 201  # issue 11's case: home + take-off + 198 + RTL

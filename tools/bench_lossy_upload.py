@@ -34,7 +34,8 @@ from upload_peers import (MavsdkGround, clean_download, free_port_block, relay_p
                           upload_request_answering, waypoint_mission)
 
 from sitl.mavlink.link import Link  # noqa: E402
-from sitl.gcs.transfer import MissionClient, TransferError, compare_items  # noqa: E402
+from sitl.gcs.transfer import MissionClient, TransferError  # noqa: E402
+from sitl.gcs.verify import compare_items  # noqa: E402
 
 CASES = {"10": ("10 %", 0.1, 0.0, 0.0), "20": ("20 %", 0.2, 0.0, 0.0), "30": ("30 %", 0.3, 0.0, 0.0),
          "30dj": ("30 % + 10 % dup + 20 ms jitter", 0.3, 0.1, 20.0)}

@@ -50,7 +50,7 @@ from upload_peers import (ClientProcess, MavsdkGround, clean_download, close_cac
                           profiled_sim_process, sim_process, upload_mavproxy_style, upload_missionplan,
                           waypoint_mission)
 
-from sitl.gcs.transfer import compare_items  # noqa: E402
+from sitl.gcs.verify import compare_items  # noqa: E402
 
 CLIENTS = ("missionplan", "MAVSDK mission_raw", "mavwp (MAVProxy style)")
 

@@ -133,14 +133,14 @@ def run(args) -> int:
     from missionplan.core.errors import CommandError
     from missionplan.core.errors import InputError
     from sitl.vehicle import SimFleet, VehicleConfig
-    from sitl.vehicle.signing import load_key
+    from sitl.mavlink.signing import load_signing_key
 
     if not args.speedup > 0:
         raise InputError(None, "--speedup", "must be > 0")
     for name in ("loss", "dup", "reorder"):
         if not 0.0 <= getattr(args, name) <= 1.0:
             raise InputError(None, f"--{name}", "must be within 0..1")
-    key = load_key(args.signing_key) if args.signing_key else None
+    key = load_signing_key(args.signing_key) if args.signing_key else None
     params = _params(args)
     outs = tuple(_addr(a) for a in args.out)
     make = VehicleConfig.ardupilot_like if args.ardupilot_like else VehicleConfig

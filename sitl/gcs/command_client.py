@@ -29,14 +29,13 @@ import math
 import queue
 import time
 
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_DO_CHANGE_SPEED = 178
-MAV_CMD_MISSION_START = 300
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-ARM_FORCE_MAGIC = 21196
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl.mavlink.ardupilot_profile import ARM_FORCE_MAGIC, MODES
+from sitl.mavlink.protocol import (CMD_COMPONENT_ARM_DISARM, CMD_DO_CHANGE_SPEED, CMD_DO_SET_MODE, CMD_MISSION_START,
+                                   CMD_NAV_TAKEOFF, CMD_SET_MESSAGE_INTERVAL, MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                   PARAM_TYPE_REAL32, RESULT_ACCEPTED, RESULT_FAILED, RESULT_IN_PROGRESS,
+                                   RESULT_NAMES, RESULT_TEMPORARILY_REJECTED)
 
 COMMAND_TIMEOUT_S = 0.5  # wait for COMMAND_ACK before resending (MAVSDK's default)
 COMMAND_RETRIES = 5  # resends before giving up
@@ -44,21 +43,6 @@ COMMAND_IN_PROGRESS_TIMEOUT_S = 5.0  # after MAV_RESULT_IN_PROGRESS, wait this l
 PARAM_TIMEOUT_S = 0.5
 PARAM_RETRIES = 5
 ARM_RETRY_INTERVAL_S = 1.0  # ArduPilot pre-arm checks: ask again once a second
-
-MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
-              5: "IN_PROGRESS", 6: "CANCELLED", 7: "COMMAND_LONG_ONLY", 8: "COMMAND_INT_ONLY",
-              9: "UNSUPPORTED_MAV_FRAME"}
-MAV_RESULT_ACCEPTED, MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_FAILED, MAV_RESULT_IN_PROGRESS = 0, 1, 4, 5
-
-#: ArduPilot custom modes (HEARTBEAT.custom_mode) by vehicle type.
-MODES = {
-    "copter": {"STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6,
-               "CIRCLE": 7, "LAND": 9, "BRAKE": 17, "SMART_RTL": 21},
-    "plane": {"MANUAL": 0, "CIRCLE": 1, "STABILIZE": 2, "FBWA": 5, "FBWB": 6, "CRUISE": 7, "AUTO": 10,
-              "RTL": 11, "LOITER": 12, "TAKEOFF": 13, "GUIDED": 15},
-}
-
-MAV_PARAM_TYPE_REAL32 = 9
 
 
 class CommandFailed(Exception):
@@ -84,7 +68,6 @@ class CommandClient:
         self.retries = retries
 
     def _name(self, command: int) -> str:
-        from sitl.mavlink.link import mavlink
         e = mavlink.enums["MAV_CMD"].get(command)
         return e.name if e is not None else f"MAV_CMD {command}"
 
@@ -110,15 +93,15 @@ class CommandClient:
                     except queue.Empty:
                         ack = None
                         break
-                    if ack.result != MAV_RESULT_IN_PROGRESS:
+                    if ack.result != RESULT_IN_PROGRESS:
                         break
                     wait = COMMAND_IN_PROGRESS_TIMEOUT_S
                 if ack is None:
                     continue
-                if ack.result == MAV_RESULT_ACCEPTED:
+                if ack.result == RESULT_ACCEPTED:
                     return ack.result
                 raise CommandFailed(f"vehicle {v.system_id}: {self._name(command)}: "
-                                    f"{MAV_RESULT.get(ack.result, ack.result)}", command, ack.result)
+                                    f"{RESULT_NAMES.get(ack.result, ack.result)}", command, ack.result)
         finally:
             v.unsubscribe(h)
         raise CommandFailed(f"vehicle {v.system_id}: {self._name(command)}: no COMMAND_ACK after "
@@ -130,17 +113,17 @@ class CommandClient:
         deadline = time.monotonic() + until_s
         while True:
             try:
-                self.command_long(MAV_CMD_COMPONENT_ARM_DISARM, 1, ARM_FORCE_MAGIC if force else 0)
+                self.command_long(CMD_COMPONENT_ARM_DISARM, 1, ARM_FORCE_MAGIC if force else 0)
                 return
             except CommandFailed as exc:
-                if exc.result not in (MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_FAILED) or \
+                if exc.result not in (RESULT_TEMPORARILY_REJECTED, RESULT_FAILED) or \
                         time.monotonic() + ARM_RETRY_INTERVAL_S > deadline:
                     raise
             time.sleep(ARM_RETRY_INTERVAL_S)
 
     def disarm(self, force: bool = False) -> None:
         """MAV_CMD_COMPONENT_ARM_DISARM(0)."""
-        self.command_long(MAV_CMD_COMPONENT_ARM_DISARM, 0, ARM_FORCE_MAGIC if force else 0)
+        self.command_long(CMD_COMPONENT_ARM_DISARM, 0, ARM_FORCE_MAGIC if force else 0)
 
     def mode_number(self, mode: str | int) -> int:
         """ArduPilot custom mode number for a name like 'GUIDED' (ints pass through)."""
@@ -153,26 +136,26 @@ class CommandClient:
 
     def set_mode(self, mode: str | int) -> None:
         """MAV_CMD_DO_SET_MODE with the ArduPilot custom mode."""
-        self.command_long(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.mode_number(mode))
+        self.command_long(CMD_DO_SET_MODE, MODE_FLAG_CUSTOM_MODE_ENABLED, self.mode_number(mode))
 
     def mission_start(self, first: int = 0, last: int = 0) -> None:
         """MAV_CMD_MISSION_START (ArduPilot switches to AUTO)."""
-        self.command_long(MAV_CMD_MISSION_START, first, last)
+        self.command_long(CMD_MISSION_START, first, last)
 
     def takeoff(self, alt_m: float) -> None:
         """MAV_CMD_NAV_TAKEOFF to ``alt_m`` (GUIDED mode, armed)."""
-        self.command_long(MAV_CMD_NAV_TAKEOFF, p7=alt_m)
+        self.command_long(CMD_NAV_TAKEOFF, p7=alt_m)
 
     def change_speed(self, speed_m_s: float, speed_type: int = 1) -> None:
         """MAV_CMD_DO_CHANGE_SPEED (p1 type: 0 air, 1 ground; p2 m/s; p3 -1 throttle unchanged)."""
-        self.command_long(MAV_CMD_DO_CHANGE_SPEED, speed_type, speed_m_s, -1)
+        self.command_long(CMD_DO_CHANGE_SPEED, speed_type, speed_m_s, -1)
 
     def set_message_interval(self, message_id: int, rate_hz: float) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL (rate 0: stop)."""
-        self.command_long(MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / rate_hz if rate_hz > 0 else -1)
+        self.command_long(CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / rate_hz if rate_hz > 0 else -1)
 
     # -- parameters
-    def param_set(self, name: str, value: float, param_type: int = MAV_PARAM_TYPE_REAL32,
+    def param_set(self, name: str, value: float, param_type: int = PARAM_TYPE_REAL32,
                   timeout_s: float = PARAM_TIMEOUT_S, retries: int = PARAM_RETRIES) -> float:
         """PARAM_SET resent until PARAM_VALUE echoes ``name`` with ``value`` (float32 tolerance); returns it."""
         v = self.vehicle

@@ -48,6 +48,8 @@ from missionplan.world.geodesy import LocalFrame
 from missionplan.export.mission import VehicleMission
 
 from sitl.gcs.report import Track
+from sitl.mavlink.ardupilot_profile import MODES
+from sitl.mavlink.protocol import MAV_TYPE_FIXED_WING, MAV_TYPE_GCS, MODE_FLAG_SAFETY_ARMED
 from sitl.gcs.schedule import SearchSchedule, local_xy
 
 HEARTBEAT_TIMEOUT_S = 5.0
@@ -64,10 +66,7 @@ VIEW_LOG_INTERVAL_S = 10.0
 
 MONITORED = ("HEARTBEAT", "GLOBAL_POSITION_INT", "MISSION_CURRENT", "MISSION_ITEM_REACHED", "STATUSTEXT")
 
-COPTER_MODES = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND",
-                16: "POSHOLD", 17: "BRAKE"}
-PLANE_MODES = {0: "MANUAL", 5: "FBWA", 10: "AUTO", 11: "RTL", 12: "LOITER", 15: "GUIDED"}
-MAV_MODE_FLAG_SAFETY_ARMED = 128
+MODE_NAMES = {vtype: {number: name for name, number in modes.items()} for vtype, modes in MODES.items()}
 
 
 class VehicleState:
@@ -119,7 +118,7 @@ class VehicleState:
     def mode_name(self) -> str:
         if self.custom_mode is None:
             return "?"
-        table = PLANE_MODES if self.mav_type == 1 else COPTER_MODES
+        table = MODE_NAMES["plane" if self.mav_type == MAV_TYPE_FIXED_WING else "copter"]
         return table.get(self.custom_mode, str(self.custom_mode))
 
 
@@ -170,7 +169,7 @@ class FlightMonitor:
         self._tlog = None
         self.tlog_path = None if tlog is None else Path(tlog)
         if self.tlog_path is not None:
-            from sitl.mavlink.link import TlogWriter
+            from sitl.mavlink.tlog import TlogWriter
 
             self._tlog = TlogWriter(self.tlog_path)
         self._fleet_t0: float | None = None
@@ -255,12 +254,12 @@ class FlightMonitor:
                 return
             b = st.boot_now(now)
             if mtype == "HEARTBEAT":
-                if msg.type == 6:  # a GCS
+                if msg.type == MAV_TYPE_GCS:
                     return
                 st.heartbeats += 1
                 st.last_hb_host, st.last_hb_boot = now, b
                 st.custom_mode, st.mav_type, st.system_status = msg.custom_mode, msg.type, msg.system_status
-                st.armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+                st.armed = bool(msg.base_mode & MODE_FLAG_SAFETY_ARMED)
             elif mtype == "MISSION_CURRENT":
                 st.mission_total = getattr(msg, "total", None)
                 st.mission_state = getattr(msg, "mission_state", None)

@@ -47,7 +47,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED
+from sitl.mavlink.ardupilot_profile import COPTER_MODES, PLANE_MODES
+from sitl.mavlink.protocol import (CMD_DO_CHANGE_SPEED, CMD_DO_SET_MODE, FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                   MODE_FLAG_CUSTOM_MODE_ENABLED, TYPEMASK_ACCELERATION_IGNORE, TYPEMASK_YAW_IGNORE)
 
 from sitl.gcs.monitor import FlightMonitor
 
@@ -82,14 +84,6 @@ HAND_BACK_RETRY_S = 1.0
 GUIDED_LEG_WINDOW_S = 10.0
 """The leg a GUIDED vehicle is on is looked for among those planned within this of the plan time."""
 
-COPTER_GUIDED, COPTER_AUTO = 4, 3
-PLANE_GUIDED, PLANE_AUTO = 15, 10
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_DO_SET_MISSION_CURRENT = 224
-MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
-# SET_POSITION_TARGET type_mask: use position + velocity, ignore acceleration, yaw, yaw rate
-IGNORE_ACCEL = (1 << 6) | (1 << 7) | (1 << 8)
-IGNORE_YAW = (1 << 10) | (1 << 11)
 
 
 @dataclass(frozen=True)
@@ -312,11 +306,13 @@ class GuidedKeeper(_Keeper):
 
     def _modes(self, vid: int) -> tuple[int, int]:
         plane = self.monitor.missions[vid].vehicle_type == "plane"
-        return (PLANE_GUIDED, PLANE_AUTO) if plane else (COPTER_GUIDED, COPTER_AUTO)
+        modes = PLANE_MODES if plane else COPTER_MODES
+        return modes["GUIDED"], modes["AUTO"]
 
     def _set_mode(self, vid: int, mode: int) -> None:
         v = self.links[vid]
-        v.send(v.mav.command_long_encode(vid, v.component_id, MAV_CMD_DO_SET_MODE, 0, 1, mode, 0, 0, 0, 0, 0))
+        v.send(v.mav.command_long_encode(vid, v.component_id, CMD_DO_SET_MODE, 0,
+                                         MODE_FLAG_CUSTOM_MODE_ENABLED, mode, 0, 0, 0, 0, 0))
 
     def _set_current(self, vid: int, seq: int) -> None:
         v = self.links[vid]
@@ -430,9 +426,9 @@ class GuidedKeeper(_Keeper):
         lat, lon = mon.frame.to_geodetic(np.array(target[0]), np.array(target[1]))
         alt = float(mon.missions[vid].mission[int(sc.seqs[-1])].z)
         v = self.links[vid]
-        mask = IGNORE_ACCEL | IGNORE_YAW
+        mask = TYPEMASK_ACCELERATION_IGNORE | TYPEMASK_YAW_IGNORE  # position + velocity
         v.send(v.mav.set_position_target_global_int_encode(
-            int(s.boot_s * 1000) & 0xFFFFFFFF, vid, v.component_id, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mask,
+            int(s.boot_s * 1000) & 0xFFFFFFFF, vid, v.component_id, FRAME_GLOBAL_RELATIVE_ALT_INT, mask,
             int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)), alt,
             float(vel[1]), float(vel[0]), 0.0,  # NED: vx north, vy east
             0.0, 0.0, 0.0, 0.0, 0.0))

@@ -28,7 +28,7 @@ import threading
 import time
 from dataclasses import dataclass
 
-from sitl.mavlink.link import in_process_peer
+from sitl.mavlink.fastpath import in_process_peer
 
 POLL_S = 0.1  # select() wake-up to notice stop()
 MAX_DATAGRAM = 65535

@@ -1,17 +1,22 @@
-"""How ArduPilot's AP_Mission returns the items it stores (what a verifying download sees).
+"""ArduPilot's quirks: how AP_Mission stores items (what a verifying download sees), its flight modes.
 
 AP_Mission converts each MISSION_ITEM_INT to its own compact command
 (``mavlink_int_to_mission_cmd``) and back (``mission_cmd_to_mavlink_int``);
-some parameters survive only as a flag. Seen on ArduCopter SITL V4.7.0-dev
-(docs/ardupilot-sitl.md) and read in AP_Mission.cpp:
+the item a download returns differs from the one uploaded. Seen on ArduCopter
+SITL V4.7.0-dev (docs/ardupilot-sitl.md) and read in AP_Mission.cpp:
 
+- frames come back as their float twins, MAV_FRAME_MISSION as GLOBAL (:func:`stored_frame`);
+  a command with a location is accepted only in those frames (:data:`LOCATION_FRAMES`);
+- the altitude is kept in int32 cm, truncated (:func:`stored_altitude`); commands without a
+  location (:data:`sitl.mavlink.protocol.LOCATION_COMMANDS`) come back with x = y = z = 0;
 - NAV_LOITER_TURNS (18), NAV_LOITER_TIME (19), NAV_LOITER_TO_ALT (31):
   param4 (exit cross-track) comes back as 1 if it was > 0, else 0;
 - NAV_LOITER_TIME (19): param3 (direction) comes back as -1 if it was < 0, else 1;
 - NAV_LAND (21): param4 (yaw direction) comes back as -1 if it was < 0, else 1
-  (a NaN keeps the default, 1).
+  (a NaN keeps the default, 1) (:func:`returned_params`);
+- ArduCopter keeps only param1 (the hold time) of NAV_WAYPOINT (:func:`dropped_params`).
 
-The simulated autopilot stores items this way; the uploader's verification
+The simulated autopilot stores items this way (:func:`stored_item`); the uploader's verification
 accepts either the value sent or this form.
 """
 
@@ -19,12 +24,43 @@ from __future__ import annotations
 
 import math
 
-CMD_NAV_LOITER_TURNS = 18
-CMD_NAV_LOITER_TIME = 19
-CMD_NAV_LAND = 21
-CMD_NAV_LOITER_TO_ALT = 31
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl.mavlink.protocol import (CMD_NAV_LAND, CMD_NAV_LOITER_TIME, CMD_NAV_LOITER_TO_ALT, CMD_NAV_LOITER_TURNS,
+                                   CMD_NAV_WAYPOINT, FLOAT_TWIN, FRAME_GLOBAL, FRAME_MISSION, GLOBAL_FRAMES,
+                                   LOCATION_COMMANDS, MissionItem)
 
 _XTRACK_PARAM4 = frozenset({CMD_NAV_LOITER_TURNS, CMD_NAV_LOITER_TIME, CMD_NAV_LOITER_TO_ALT})
+
+#: Frame as AP_Mission returns it, for every frame it accepts for a command with a location.
+STORED_FRAME = {**{f: f for f in GLOBAL_FRAMES - set(FLOAT_TWIN)}, **FLOAT_TWIN, FRAME_MISSION: FRAME_GLOBAL}
+LOCATION_FRAMES = frozenset(STORED_FRAME)
+
+#: ArduPilot's magic param2 of MAV_CMD_COMPONENT_ARM_DISARM: arm or disarm without the checks.
+ARM_FORCE_MAGIC = 21196
+
+
+def _modes(enum: str, short: dict[str, str]) -> dict[str, int]:
+    prefix = enum + "_"
+    names = {e.name.removeprefix(prefix): k for k, e in mavlink.enums[enum].items() if not e.name.endswith("ENUM_END")}
+    return {short.get(n, n): k for n, k in names.items()}
+
+
+#: ArduPilot's custom modes (HEARTBEAT.custom_mode, DO_SET_MODE param2) by name, as ArduPilot names them.
+COPTER_MODES = _modes("COPTER_MODE", {})
+PLANE_MODES = _modes("PLANE_MODE", {"FLY_BY_WIRE_A": "FBWA", "FLY_BY_WIRE_B": "FBWB"})
+MODES = {"copter": COPTER_MODES, "plane": PLANE_MODES}
+
+
+def stored_frame(frame: int) -> int:
+    """The frame AP_Mission returns for an item sent in ``frame`` (others unchanged)."""
+    return STORED_FRAME.get(frame, frame)
+
+
+def stored_altitude(z: float) -> float:
+    """Altitude as ArduPilot returns it: float32 metres to int32 cm (truncated), back to metres."""
+    return float(np.int32(np.float32(z) * np.float32(100.0))) / 100.0
 
 
 def _direction(v: float) -> float:
@@ -41,3 +77,30 @@ def returned_params(command: int, params: tuple[float, float, float, float]) -> 
     elif command == CMD_NAV_LAND:
         p4 = _direction(p4)
     return p1, p2, p3, p4
+
+
+def dropped_params(command: int, vehicle_type: str) -> frozenset[int]:
+    """Numbers (1-4) of the params that ``vehicle_type`` does not store for ``command`` (they come back 0)."""
+    return frozenset({2, 3, 4}) if vehicle_type == "copter" and command == CMD_NAV_WAYPOINT else frozenset()
+
+
+def _f32(v: float) -> float:
+    return float(np.float32(v))  # the wire carries float32
+
+
+def stored_item(it: MissionItem, vehicle_type: str) -> MissionItem:
+    """``it`` as AP_Mission stores and returns it (frames, cm altitude, flag params, dropped params)."""
+    frame = stored_frame(it.frame)
+    params = list(returned_params(it.command, it.params))
+    params[0] = it.param1
+    for k in dropped_params(it.command, vehicle_type):
+        params[k - 1] = 0.0
+    x, y, z = it.x, it.y, it.z
+    if it.command in LOCATION_COMMANDS:
+        z = stored_altitude(z)
+    else:
+        x, y, z = 0, 0, 0.0
+        frame = FRAME_GLOBAL if frame in LOCATION_FRAMES else frame
+    p1, p2, p3, p4 = map(_f32, params)
+    return MissionItem(command=it.command, frame=frame, param1=p1, param2=p2, param3=p3, param4=p4, x=int(x),
+                       y=int(y), z=z, autocontinue=int(it.autocontinue), mission_type=it.mission_type)

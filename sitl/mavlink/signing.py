@@ -9,26 +9,36 @@ Both sides use it: the uploader/monitor (:class:`sitl.mavlink.link.Link`) and th
 simulated autopilot (``--signing-key`` on ``sim``). Signing itself is
 pymavlink's (``MAVLink.signing``, as ``mavutil.mavfile.setup_signing`` sets it
 up); :func:`configure_signing` applies the same settings to a bare
-``MAVLink`` codec object, with the signature checked before a stream's
-timestamp moves (pymavlink checks it after, so one forged packet with a
-future timestamp would lock out the genuine sender).
+``MAVLink`` codec object and :func:`make_signing` builds a signing state that several
+codecs share (:class:`VerifyingMAVLink`, the simulated autopilot's), both with the
+signature checked before a stream's timestamp moves (:func:`verify_signature`;
+pymavlink checks it after, so one forged packet with a future timestamp would lock
+out the genuine sender). A packet whose timestamp is not newer than the last one
+accepted on its stream (link id, system, component) is a replay and is dropped, as
+is a new stream more than one minute behind the receiver's clock.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import stat
+import struct
 import time
 import types
 from pathlib import Path
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from missionplan.core.errors import InputError
 
 KEY_LEN = 32
 #: Seconds between the Unix epoch and MAVLink's signing epoch (1 Jan 2015).
 SIGNING_EPOCH_OFFSET_S = 1420070400
+#: How far (10 us units: one minute) a new stream's first timestamp may lag the receiver's clock.
+NEW_STREAM_SLACK = 6000 * 1000
 #: Messages accepted unsigned by a signed GCS link (MAVProxy lets RADIO_STATUS through too).
-DEFAULT_ALLOW_UNSIGNED_IDS = frozenset({109})  # RADIO_STATUS
+DEFAULT_ALLOW_UNSIGNED_IDS = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
 
 
 class SigningKeyError(InputError):
@@ -91,27 +101,27 @@ def initial_timestamp() -> int:
     return int(max(time.time() - SIGNING_EPOCH_OFFSET_S, 0) * 100_000)
 
 
-def _check_signature_first(mav, msgbuf, src_system, src_component) -> bool:
+_TIMESTAMP = struct.Struct("<IH")
+
+
+def verify_signature(mav, msgbuf, src_system, src_component) -> bool:
     """pymavlink's ``check_signature`` with the signature checked BEFORE the stream timestamp
     advances: in pymavlink's own order a forged packet with a future timestamp poisons the
     stream, and every genuine packet after it is rejected as a replay."""
-    import hashlib
-    import struct
-
     h = hashlib.new("sha256")
     h.update(mav.signing.secret_key)
     h.update(msgbuf[:-6])
     if h.digest()[:6] != bytes(msgbuf[-6:]):
         return False
     link_id = msgbuf[-13]
-    tlow, thigh = struct.unpack("<IH", bytes(msgbuf[-12:-6]))
+    tlow, thigh = _TIMESTAMP.unpack(bytes(msgbuf[-12:-6]))
     timestamp = tlow + (thigh << 32)
     key = (link_id, src_system, src_component)
     last = mav.signing.stream_timestamps.get(key)
     if last is not None:
         if timestamp <= last:
             return False  # replay
-    elif timestamp + 6000 * 1000 < mav.signing.timestamp:
+    elif timestamp + NEW_STREAM_SLACK < mav.signing.timestamp:
         return False  # a new stream more than a minute behind our clock
     mav.signing.stream_timestamps[key] = timestamp
     mav.signing.timestamp = max(mav.signing.timestamp, timestamp)
@@ -132,4 +142,22 @@ def configure_signing(mav, key: bytes, link_id: int = 0, sign_outgoing: bool = T
     mav.signing.link_id = int(link_id) & 0xFF
     mav.signing.timestamp = initial_timestamp()
     mav.signing.allow_unsigned_callback = (lambda _mav, msg_id: msg_id in allowed) if allowed else None
-    mav.check_signature = types.MethodType(_check_signature_first, mav)
+    mav.check_signature = types.MethodType(verify_signature, mav)
+
+
+def make_signing(key: bytes) -> "mavlink.MAVLinkSigning":
+    """A signing state for the codecs (:class:`VerifyingMAVLink`) that share it: all the parsers and the
+    sender of one simulated vehicle. Signs what it sends; accepts only packets signed with ``key``."""
+    s = mavlink.MAVLinkSigning()
+    s.secret_key = bytes(key)
+    s.sign_outgoing = True
+    s.timestamp = initial_timestamp()
+    s.link_id = 0
+    s.allow_unsigned_callback = lambda _mav, _msg_id: False
+    return s
+
+
+class VerifyingMAVLink(mavlink.MAVLink):
+    """pymavlink's codec with :func:`verify_signature` (the signature checked before the timestamp is recorded)."""
+
+    check_signature = verify_signature

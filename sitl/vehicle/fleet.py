@@ -14,7 +14,7 @@ import threading
 import time
 import traceback
 
-from sitl.mavlink.link import in_process_peer
+from sitl.mavlink.fastpath import in_process_peer
 from sitl.vehicle.config import VehicleConfig
 from sitl.vehicle.faults import Faults
 from sitl.vehicle.vehicle import SimVehicle

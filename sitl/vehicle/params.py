@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import math
 
-PARAM_TYPE_INT32 = 6
-PARAM_TYPE_REAL32 = 9
+from sitl.mavlink.protocol import PARAM_TYPE_INT32, PARAM_TYPE_REAL32
 
 # name: (default, MAV_PARAM_TYPE)
 COPTER_DEFAULTS: dict[str, tuple[float, int]] = {

@@ -13,7 +13,8 @@ from missionplan.cli.main import main
 from sitl.mavlink.link import Link, LinkError
 from missionplan.export.missionset import load_mission_set
 from sitl.mavlink.signing import write_signing_key
-from sitl.gcs.transfer import MissionClient, compare_items
+from sitl.gcs.transfer import MissionClient
+from sitl.gcs.verify import compare_items
 from sitl.vehicle import SimFleet, VehicleConfig
 
 from helpers.flight_helpers import write_small_mission_set

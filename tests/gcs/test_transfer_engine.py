@@ -10,8 +10,11 @@ import math
 import pytest
 
 from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, MissionItem
-from sitl.gcs import transfer as T
-from sitl.gcs.transfer import DownloadEngine, Turnaround, UploadEngine, compare_items
+from sitl.gcs import transfer_engine as E
+from sitl.gcs.transfer import TransferError
+from sitl.gcs.transfer_engine import DownloadEngine, Turnaround, UploadEngine
+from sitl.gcs.verify import compare_items
+from sitl.mavlink import protocol as P
 
 
 def fixed_rtt(s=0.01):
@@ -34,8 +37,8 @@ def run_clean(eng, n, t0=0.0, dt=0.001):
 def test_clean_upload_is_plain_spec_exchange():
     eng = UploadEngine(5, fixed_rtt())
     t = run_clean(eng, 5)
-    assert eng.phase == T.FINAL
-    assert eng.on_ack(T.MAV_MISSION_ACCEPTED, t + 0.001) == []
+    assert eng.phase == E.FINAL
+    assert eng.on_ack(P.MISSION_ACCEPTED, t + 0.001) == []
     assert eng.outcome.kind == "accepted"
     assert eng.unasked_sends == 0 and eng.count_sends == 1
 
@@ -76,11 +79,11 @@ def test_lost_item_is_served_again_on_re_request_and_invalid_sequence_is_noise()
     eng.start(0.0)
     for s, t in ((0, 0.01), (1, 0.02), (1, 1.02), (2, 1.03)):  # item 1 lost, re-requested after 1 s
         assert eng.on_request(s, t) == [("item", s)]
-    eng.on_ack(T.MAV_MISSION_INVALID_SEQUENCE, 1.031)
-    eng.on_ack(T.MAV_MISSION_INVALID_SEQUENCE, 1.032)
-    assert eng.phase == T.ITEMS and eng.outcome is None
+    eng.on_ack(P.MISSION_INVALID_SEQUENCE, 1.031)
+    eng.on_ack(P.MISSION_INVALID_SEQUENCE, 1.032)
+    assert eng.phase == E.ITEMS and eng.outcome is None
     eng.on_request(3, 1.04)
-    eng.on_ack(T.MAV_MISSION_ACCEPTED, 1.05)
+    eng.on_ack(P.MISSION_ACCEPTED, 1.05)
     assert eng.outcome.kind == "accepted" and eng.invalid_sequence_acks == 2
 
 
@@ -90,8 +93,8 @@ def test_duplicated_and_reordered_requests_are_all_served():
     seqs = [0, 0, 2, 1, 1, 3, 2, 4, 4]
     out = [eng.on_request(s, 0.01 * (i + 1)) for i, s in enumerate(seqs)]
     assert out == [[("item", s)] for s in seqs]
-    assert eng.highest == 4 and eng.phase == T.FINAL
-    eng.on_ack(T.MAV_MISSION_ACCEPTED, 1.0)
+    assert eng.highest == 4 and eng.phase == E.FINAL
+    eng.on_ack(P.MISSION_ACCEPTED, 1.0)
     assert eng.outcome.kind == "accepted"
 
 
@@ -100,7 +103,7 @@ def test_lost_final_ack_is_settled_by_probe_and_download_not_by_resending_last_i
     run_clean(eng, 3)
     acts = eng.on_timer(eng.deadline)
     assert acts == [("list",)]  # probe, not ("item", 2)
-    assert eng.phase == T.FINAL and eng.probes == 1
+    assert eng.phase == E.FINAL and eng.probes == 1
     eng.on_count(3, eng.deadline)  # the vehicle is out of its upload: it answers a download
     assert eng.outcome.kind == "settle"
     assert eng.sends[2] == 1
@@ -110,8 +113,8 @@ def test_probe_denied_in_final_means_last_item_lost_so_it_is_resent():
     eng = UploadEngine(3, fixed_rtt())
     run_clean(eng, 3)
     assert eng.on_timer(eng.deadline) == [("list",)]
-    assert eng.on_ack(T.MAV_MISSION_DENIED, eng.deadline) == [("item", 2)]
-    eng.on_ack(T.MAV_MISSION_ACCEPTED, eng.deadline)
+    assert eng.on_ack(P.MISSION_DENIED, eng.deadline) == [("item", 2)]
+    eng.on_ack(P.MISSION_ACCEPTED, eng.deadline)
     assert eng.outcome.kind == "accepted"
 
 
@@ -126,7 +129,7 @@ def test_unasked_run_grows_when_the_vehicle_may_be_further_ahead():
     for _ in range(20):
         acts = eng.on_timer(eng.deadline)
     items = [a for a in acts if a[0] == "item"]
-    assert len(items) == T.UNASKED_MAX_BURST and items[0] == ("item", 1)
+    assert len(items) == E.UNASKED_MAX_BURST and items[0] == ("item", 1)
     assert ("list",) in acts  # stalled for long: is the vehicle still receiving?
     eng.on_count(0, eng.deadline)  # no: it gave up silently (MAVSDK's server does)
     assert eng.outcome.kind == "failed" and "left the upload" in eng.outcome.message
@@ -138,11 +141,11 @@ def test_tail_run_carries_a_probe_and_denied_there_is_not_an_error():
     eng.on_request(0, 0.01)
     eng.on_request(1, 0.02)
     assert eng.on_timer(eng.deadline) == [("item", 1), ("item", 2)]
-    assert eng.phase == T.ITEMS
+    assert eng.phase == E.ITEMS
     assert eng.on_timer(eng.deadline) == [("item", 1), ("item", 2), ("list",)]
-    assert eng.on_ack(T.MAV_MISSION_DENIED, eng.deadline) == []
+    assert eng.on_ack(P.MISSION_DENIED, eng.deadline) == []
     assert eng.outcome is None
-    eng.on_ack(T.MAV_MISSION_ACCEPTED, eng.deadline)
+    eng.on_ack(P.MISSION_ACCEPTED, eng.deadline)
     assert eng.outcome.kind == "accepted"
 
 
@@ -152,24 +155,24 @@ def test_error_after_last_item_resent_settles_by_download():
     eng.on_request(0, 0.01)
     eng.on_request(1, 0.02)
     eng.on_request(1, 0.03)  # duplicated request: the last item goes twice
-    eng.on_ack(T.MAV_MISSION_ERROR, 0.04)
+    eng.on_ack(P.MISSION_ERROR, 0.04)
     assert eng.outcome.kind == "settle"
 
 
-@pytest.mark.parametrize("code", sorted(set(T.MISSION_RESULT_TEXT) - {0, 13}))
+@pytest.mark.parametrize("code", sorted(set(P.MISSION_RESULT_TEXT) - {0, 13}))
 def test_every_mission_result_is_a_clear_message_naming_the_item(code):
     eng = UploadEngine(6, fixed_rtt())
     eng.start(0.0)
     for s in range(4):
         eng.on_request(s, 0.01 * (s + 1))
-    if code == T.MAV_MISSION_DENIED:
-        pass
+    if code == P.MISSION_DENIED:
+        assert eng.probes == 0  # DENIED answers a probe only when one is out; here it is the vehicle's refusal
     eng.on_ack(code, 0.1)
     assert eng.outcome.kind == "failed"
     assert eng.outcome.seq == 3
-    name = T.MISSION_RESULT_TEXT[code][0]
+    name = P.MISSION_RESULT_TEXT[code][0]
     assert eng.outcome.message.startswith("item 3: " + name)
-    err = T.TransferError(eng.outcome.message, vehicle_id=7, seq=3, result=code, held_items=4)
+    err = TransferError(eng.outcome.message, vehicle_id=7, seq=3, result=code, held_items=4)
     assert str(err).startswith("vehicle 7: mission transfer failed: item 3: " + name)
     assert str(err).endswith("vehicle now holds 4 items")
 
@@ -177,7 +180,7 @@ def test_every_mission_result_is_a_clear_message_naming_the_item(code):
 def test_no_space_to_count_names_the_count():
     eng = UploadEngine(700, fixed_rtt())
     eng.start(0.0)
-    eng.on_ack(T.MAV_MISSION_NO_SPACE, 0.01)
+    eng.on_ack(P.MISSION_NO_SPACE, 0.01)
     assert eng.outcome.kind == "failed" and "MISSION_COUNT 700" in eng.outcome.message
     assert "NO_SPACE" in eng.outcome.message
 
@@ -185,10 +188,10 @@ def test_no_space_to_count_names_the_count():
 def test_stale_accepted_before_last_item_is_ignored():
     eng = UploadEngine(3, fixed_rtt())
     eng.start(0.0)
-    eng.on_ack(T.MAV_MISSION_ACCEPTED, 0.001)
+    eng.on_ack(P.MISSION_ACCEPTED, 0.001)
     assert eng.outcome is None
     eng.on_request(0, 0.002)
-    eng.on_ack(T.MAV_MISSION_ACCEPTED, 0.003)
+    eng.on_ack(P.MISSION_ACCEPTED, 0.003)
     assert eng.outcome is None
 
 
@@ -200,7 +203,7 @@ def test_silence_ends_in_bounded_time():
     while eng.outcome is None:
         t = eng.deadline
         sends += len(eng.on_timer(t))
-        assert t < T.NO_PROGRESS_TIMEOUT_S + 2 * T.RESEND_MAX_S
+        assert t < E.NO_PROGRESS_TIMEOUT_S + 2 * E.RESEND_MAX_S
     assert eng.outcome.kind == "failed" and "MISSION_COUNT" in eng.outcome.message
     assert sends < 60
 
@@ -234,9 +237,9 @@ def test_go_ahead_on_a_lossy_link_only():
     lossy_rtt.stall_rate = 0.3
     lossy = UploadEngine(10, lossy_rtt)
     lossy.start(0.0)
-    assert lossy.on_request(0, 0.01) == [("item", s) for s in range(0, 1 + T.GO_AHEAD_ITEMS)]
+    assert lossy.on_request(0, 0.01) == [("item", s) for s in range(0, 1 + E.GO_AHEAD_ITEMS)]
     # the next request gets its item again (spec: serve every request) and one new one ahead
-    assert lossy.on_request(1, 0.02) == [("item", 1), ("item", 1 + T.GO_AHEAD_ITEMS)]
+    assert lossy.on_request(1, 0.02) == [("item", 1), ("item", 1 + E.GO_AHEAD_ITEMS)]
 
 
 # ------------------------------------------------------------------ download engine
@@ -277,8 +280,8 @@ def test_download_lost_list_and_denied_retry():
     eng = DownloadEngine(fixed_rtt())
     eng.start(0.0)
     assert eng.on_timer(eng.deadline) == [("list",)]
-    eng.on_ack(T.MAV_MISSION_DENIED, 0.1)
-    assert eng.deadline == pytest.approx(0.1 + T.DENIED_RETRY_S)
+    eng.on_ack(P.MISSION_DENIED, 0.1)
+    assert eng.deadline == pytest.approx(0.1 + E.DENIED_RETRY_S)
     assert eng.on_timer(eng.deadline) == [("list",)]
     assert eng.on_count(0, 0.5) == [("ack",)] and eng.done and eng.items == {}
 
@@ -318,7 +321,7 @@ def test_pipelined_upload_keeps_items_in_flight_and_sends_each_once():
     assert eng.on_request(2, 0.004) == [("item", 2)]  # a repeated request: the vehicle lost it, resend
     assert eng.sends[:6] == [1, 1, 2, 1, 1, 1] and eng.go_ahead_sends == 5
     assert not eng.can_defer()  # bookings send items: never deferred
-    assert eng.on_ack(T.MAV_MISSION_ERROR, 0.005) == []
+    assert eng.on_ack(P.MISSION_ERROR, 0.005) == []
     assert eng.outcome.seq == 2 and eng.outcome.message.startswith("item 2:")
 
 

@@ -7,7 +7,7 @@ import time
 import pytest
 
 from missionplan.export.mission import VehicleMission
-from sitl.gcs.transfer import compare_items
+from sitl.gcs.verify import compare_items
 from sitl.gcs.fleet_upload import FleetUploader
 from sitl.vehicle import SimFleet, VehicleConfig
 

@@ -17,7 +17,8 @@ from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_RETURN_TO_LAUNCH,
 from missionplan.export.mission import VehicleMission
 from sitl.mavlink.link import Link
 from sitl.launch.relay import Impairment, UdpRelay
-from sitl.gcs.transfer import MissionClient, TransferError, compare_items
+from sitl.gcs.transfer import MissionClient, TransferError
+from sitl.gcs.verify import compare_items
 from sitl.gcs.fleet_upload import FleetUploader
 from sitl.vehicle import SimFleet, VehicleConfig
 from helpers.sim_missions import LAT0, LON0, fence_items, mission, rally_items

@@ -21,9 +21,11 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl.mavlink.protocol import MissionItem
-from sitl.mavlink.link import CONSUMED, Link, fast_decode, x25crc
+from sitl.mavlink.fastpath import CONSUMED, fast_decode, x25crc
+from sitl.mavlink.link import Link
 from sitl.mavlink.signing import configure_signing
-from sitl.gcs.transfer import UploadEngine, item_payloads
+from sitl.gcs.transfer_engine import UploadEngine
+from sitl.mavlink.codec import item_payloads
 
 f32 = st.floats(width=32, allow_nan=True, allow_infinity=False)
 items_st = st.lists(st.builds(

@@ -12,7 +12,8 @@ from sitl.mavlink.protocol import CMD_NAV_LAND, CMD_NAV_LOITER_TIME, MissionItem
 from missionplan.export.missionset import load_mission_set
 from sitl.mavlink.ardupilot_profile import returned_params
 from sitl.mavlink.link import Link
-from sitl.gcs.transfer import MissionClient, compare_items
+from sitl.gcs.transfer import MissionClient
+from sitl.gcs.verify import compare_items
 from sitl.vehicle import SimFleet, VehicleConfig
 from helpers.paths import ROOT
 

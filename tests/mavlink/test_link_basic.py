@@ -17,8 +17,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from missionplan.core.errors import InputError
 from sitl.gcs.command_client import CommandClient, CommandFailed
-from sitl.mavlink.link import Link, LinkError, TlogWriter, parse_url
+from sitl.mavlink.link import Link, LinkError, parse_url
 from sitl.mavlink.signing import configure_signing, load_signing_key, write_signing_key
+from sitl.mavlink.tlog import TlogWriter
 
 pytestmark = pytest.mark.timeout(30)
 

@@ -1,4 +1,4 @@
-"""The receive thread's short poll after an answered request (sitl.mavlink.link.SPIN_S, issue 6: clean-link speed).
+"""The receive thread's short poll after an answered request (sitl.mavlink.fastpath.SPIN_S, issue 6: clean-link speed).
 
 It must run only where it pays: exactly one transfer answering requests in the
 process, no vehicle simulator or relay answering from a thread of this process,
@@ -13,8 +13,9 @@ import sys
 
 import pytest
 
-import sitl.mavlink.link as link_mod
-from sitl.mavlink.link import Link, _Spin
+import sitl.mavlink.fastpath as fastpath
+from sitl.mavlink.fastpath import Polling
+from sitl.mavlink.link import Link
 from sitl.launch.relay import UdpRelay
 from sitl.gcs.transfer import MissionClient
 from sitl.vehicle import SimFleet
@@ -45,46 +46,46 @@ def _upload(port, n=60):
 
 
 def test_polls_on_an_idle_machine_and_the_upload_verifies(sim_port, monkeypatch):
-    monkeypatch.setattr(_Spin, "cpu_free", staticmethod(lambda: True))
+    monkeypatch.setattr(Polling, "cpu_free", staticmethod(lambda: True))
     link, rep = _upload(sim_port)
     assert rep.verified
     # one per answered request while the credit lasts (each miss costs SPIN_MISS_COST of SPIN_CREDIT)
-    assert link.polls_ >= link_mod.SPIN_CREDIT // link_mod.SPIN_MISS_COST
-    assert _Spin.responders == 0  # every responder removed when its transfer ended
+    assert link.polls_ >= fastpath.SPIN_CREDIT // fastpath.SPIN_MISS_COST
+    assert Polling.responders == 0  # every responder removed when its transfer ended
 
 
 def test_no_poll_on_a_busy_machine(sim_port, monkeypatch):
-    monkeypatch.setattr(_Spin, "cpu_free", staticmethod(lambda: False))
+    monkeypatch.setattr(Polling, "cpu_free", staticmethod(lambda: False))
     link, rep = _upload(sim_port)
     assert rep.verified and link.polls_ == 0
 
 
 def test_no_poll_while_an_in_process_simulator_or_relay_runs(sim_port, monkeypatch):
-    monkeypatch.setattr(_Spin, "cpu_free", staticmethod(lambda: True))
+    monkeypatch.setattr(Polling, "cpu_free", staticmethod(lambda: True))
     with SimFleet(1, base_port=0):
-        assert _Spin.peers == 1
+        assert Polling.peers == 1
         link, rep = _upload(sim_port)
         assert rep.verified and link.polls_ == 0
     with UdpRelay(("127.0.0.1", 0), ("127.0.0.1", sim_port)):
-        assert _Spin.peers == 1
-    assert _Spin.peers == 0
+        assert Polling.peers == 1
+    assert Polling.peers == 0
 
 
 def test_a_slow_vehicle_stops_the_polls(sim_port, monkeypatch):
-    monkeypatch.setattr(_Spin, "cpu_free", staticmethod(lambda: True))
-    monkeypatch.setattr(link_mod, "SPIN_S", 1e-9)  # every poll misses
+    monkeypatch.setattr(Polling, "cpu_free", staticmethod(lambda: True))
+    monkeypatch.setattr(fastpath, "SPIN_S", 1e-9)  # every poll misses
     link, rep = _upload(sim_port)
     assert rep.verified
     # four misses end it (a poll may still find a request that is already there: credit back)
-    assert link_mod.SPIN_CREDIT // link_mod.SPIN_MISS_COST <= link.polls_ < 20, link.polls_
+    assert fastpath.SPIN_CREDIT // fastpath.SPIN_MISS_COST <= link.polls_ < 20, link.polls_
 
 
 def test_a_closed_link_releases_its_responder():
     """A link closed while a responder is set must not keep counting as an answering transfer
     (it did: every later upload in the process then saw two responders and never polled)."""
-    before = _Spin.responders
+    before = Polling.responders
     link = Link("udpin:127.0.0.1:0", heartbeat_interval_s=None).open()
     link.set_responder(5, 0, lambda seq, ts: True)
-    assert _Spin.responders == before + 1
+    assert Polling.responders == before + 1
     link.close()
-    assert _Spin.responders == before
+    assert Polling.responders == before

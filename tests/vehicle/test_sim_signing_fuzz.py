@@ -21,7 +21,7 @@ from pymavlink.generator.mavcrc import x25crc
 
 from missionplan.core.errors import InputError
 from sitl.vehicle import SimFleet, VehicleConfig
-from sitl.vehicle.signing import load_key, write_key
+from sitl.mavlink.signing import load_signing_key, write_signing_key
 
 from helpers.sim_client import SimClient
 from helpers.sim_missions import square_mission
@@ -101,24 +101,27 @@ def test_replay_of_a_signed_packet_dropped_from_any_address():
 
 def test_key_files(tmp_path):
     p = tmp_path / "key"
-    key = write_key(p)
-    assert (p.stat().st_mode & 0o777) == 0o600 and load_key(p) == key
+    key = write_signing_key(p)
+    assert (p.stat().st_mode & 0o777) == 0o600 and load_signing_key(p) == key
     os.chmod(p, 0o644)
     with pytest.raises(InputError, match="group/others"):
-        load_key(p)
+        load_signing_key(p)
     q = tmp_path / "short"
-    write_key(q, b"x" * 31)
+    with pytest.raises(ValueError, match="32 bytes"):
+        write_signing_key(q, b"x" * 31)  # never written
+    q.write_bytes(b"x" * 31)
+    os.chmod(q, 0o600)
     with pytest.raises(InputError, match="32 raw bytes"):
-        load_key(q)
+        load_signing_key(q)
     with pytest.raises(InputError, match="cannot read"):
-        load_key(tmp_path / "missing")
+        load_signing_key(tmp_path / "missing")
 
 
 def test_cli_refuses_world_readable_key(tmp_path, capsys):
     from missionplan.cli.main import main
 
     p = tmp_path / "key"
-    write_key(p)
+    write_signing_key(p)
     os.chmod(p, 0o644)
     assert main(["sim", "--base-port", "0", "--signing-key", str(p), "--duration", "0.1"]) == 2
     assert "group/others" in capsys.readouterr().err
@@ -190,7 +193,7 @@ def test_vehicle_still_works_after_fuzzing(fuzz_target):
 
 def test_fuzz_frames_decode_as_messages():
     """The valid-CRC frames of the fuzz are real messages to the codec (not rejected as bad data)."""
-    from sitl.vehicle.signing import VerifyingMAVLink
+    from sitl.mavlink.signing import VerifyingMAVLink
 
     codec = VerifyingMAVLink(None, 1, 1)
     codec.robust_parsing = True
