@@ -163,13 +163,6 @@ class SimFleet:
         """Current simulation time of the fleet clock (s)."""
         return self.clock.now()
 
-    def wait_sim(self, sim_seconds: float) -> None:
-        """Sleep for ``sim_seconds`` of simulation time (a manual clock is advanced instead)."""
-        if self.manual_clock:
-            self.advance(sim_seconds)
-        else:
-            time.sleep(sim_seconds / self.speedup)
-
     def advance(self, sim_seconds: float, timeout: float = 60.0) -> float:
         """Manual clock: run every vehicle ``sim_seconds`` further and wait until they are there."""
         target = self.clock.advance(sim_seconds)

@@ -17,9 +17,11 @@ docs/ardupilot.md, "Mission protocol":
   storage is not ready after boot ("Only 0 items are supported");
 - DENIED to a second system/component mid-upload, and to downloads during an upload;
 - an item after completion (or from a stranger) gets ERROR;
-- stored items are changed like ArduPilot stores them: frames 6->3, 5->0,
+- stored items are changed like ArduPilot stores them
+  (:func:`sitl.mavlink.ardupilot_profile.stored_item`): frames 6->3, 5->0,
   2->0, altitude truncated to cm, copter NAV_WAYPOINT keeps only param1,
-  commands without a location return x=y=z=0;
+  commands without a location return x=y=z=0; items are decoded and encoded
+  by :mod:`sitl.mavlink.codec`, as the ground-station client does;
 - uploads are atomic when ``atomic_upload`` (issue 5: a failed upload must not
   replace the stored mission); ``atomic_upload=False`` imitates ArduPilot,
   where MISSION_COUNT truncates the stored mission and items are stored as
@@ -31,51 +33,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl.mavlink.protocol import CMD_NAV_WAYPOINT, FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION, MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MISSION_TYPE_RALLY, MissionItem
-
-from sitl.mavlink.ardupilot_profile import returned_params
-
-# MAV_MISSION_RESULT
-ACCEPTED = 0
-ERROR = 1
-UNSUPPORTED_FRAME = 2
-UNSUPPORTED = 3
-NO_SPACE = 4
-INVALID = 5
-INVALID_PARAM1 = 6
-INVALID_PARAM5_X = 10
-INVALID_PARAM6_Y = 11
-INVALID_PARAM7 = 12
-INVALID_SEQUENCE = 13
-DENIED = 14
-OPERATION_CANCELLED = 15
-MISSION_TYPE_ALL = 255
-
-CMD_DO_JUMP = 177
-FRAME_LOCAL_NED = 1
-FRAME_GLOBAL_TERRAIN_ALT = 10
-FRAME_GLOBAL_TERRAIN_ALT_INT = 11
-
-# frames as ArduPilot returns them (notes: "Frames come back changed")
-STORED_FRAME = {FRAME_GLOBAL: FRAME_GLOBAL, FRAME_GLOBAL_INT: FRAME_GLOBAL, FRAME_MISSION: FRAME_GLOBAL,
-                FRAME_GLOBAL_RELATIVE_ALT: FRAME_GLOBAL_RELATIVE_ALT,
-                FRAME_GLOBAL_RELATIVE_ALT_INT: FRAME_GLOBAL_RELATIVE_ALT,
-                FRAME_GLOBAL_TERRAIN_ALT: FRAME_GLOBAL_TERRAIN_ALT,
-                FRAME_GLOBAL_TERRAIN_ALT_INT: FRAME_GLOBAL_TERRAIN_ALT}
-GLOBAL_FRAMES = frozenset(STORED_FRAME)
-# commands stored with a location (everything else returns x = y = z = 0)
-LOCATION_COMMANDS = frozenset({16, 17, 18, 19, 21, 22, 23, 30, 31, 82, 84, 85, 195, 201, 5000, 5001, 5002, 5003,
-                               5004, 5100, 189})
-KNOWN_COMMANDS = frozenset(v for k, v in vars(mavlink).items() if k.startswith("MAV_CMD_") and isinstance(v, int))
-MISSION_TYPE_NAMES = {MISSION_TYPE_MISSION: "mission", MISSION_TYPE_FENCE: "fence", MISSION_TYPE_RALLY: "rally"}
-
-
-def stored_altitude(z: float) -> float:
-    """Altitude as ArduPilot returns it: float32 metres to int32 cm (truncated), back to metres."""
-    return float(np.int32(np.float32(z) * np.float32(100.0))) / 100.0
+from sitl.mavlink.ardupilot_profile import LOCATION_FRAMES, stored_item
+from sitl.mavlink.codec import item_float_msg, item_from_msg, item_int_msg, scaled_xy
+from sitl.mavlink.protocol import (CMD_DO_JUMP, KNOWN_COMMANDS, LOCATION_COMMANDS, MISSION_ACCEPTED, MISSION_DENIED,
+                                   MISSION_ERROR, MISSION_INVALID_PARAM1, MISSION_INVALID_PARAM5_X,
+                                   MISSION_INVALID_PARAM6_Y, MISSION_INVALID_PARAM7, MISSION_INVALID_SEQUENCE,
+                                   MISSION_NO_SPACE, MISSION_OPERATION_CANCELLED, MISSION_TYPE_ALL, MISSION_TYPE_FENCE,
+                                   MISSION_TYPE_MISSION, MISSION_TYPE_RALLY, MISSION_UNSUPPORTED,
+                                   MISSION_UNSUPPORTED_FRAME, MissionItem)
 
 
 @dataclass
@@ -133,7 +100,7 @@ class MissionServer:
 
     def set_items(self, mission_type: int, items) -> None:
         """Replace a stored list directly (tests, preload); mission items start at seq 1."""
-        self.stored[mission_type] = [self._store_form(it) for it in items]
+        self.stored[mission_type] = [stored_item(it, self.config.vehicle_type) for it in items]
         self._on_change(mission_type)
 
     def limit(self, mission_type: int) -> int:
@@ -148,7 +115,7 @@ class MissionServer:
         now = self._now()
         for mt, up in list(self.uploads.items()):
             if now - up.t_last_rx > self.config.upload_cancel_s:
-                self._fail(up, OPERATION_CANCELLED, "Mission upload timeout")
+                self._fail(up, MISSION_OPERATION_CANCELLED, "Mission upload timeout")
             elif now - up.t_last_req >= self.config.rerequest_s:
                 self._request(up, now)
 
@@ -188,71 +155,53 @@ class MissionServer:
             self._text(text)
         self._send(mavlink.MAVLink_mission_ack_message(up.partner[0], up.partner[1], result, up.mission_type))
 
-    def _store_form(self, it: MissionItem) -> MissionItem:
-        """An item as ArduPilot stores and returns it (notes: frames, cm altitude, copter params; flag
-        params as in :mod:`sitl.mavlink.ardupilot_profile`)."""
-        frame = STORED_FRAME.get(it.frame, it.frame)
-        _, p2, p3, p4 = returned_params(it.command, (it.param1, it.param2, it.param3, it.param4))
-        if it.command == CMD_NAV_WAYPOINT and self.config.vehicle_type == "copter":
-            p2 = p3 = p4 = 0.0
-        x, y, z = it.x, it.y, it.z
-        if it.command in LOCATION_COMMANDS:
-            z = stored_altitude(z)
-        else:
-            x, y, z = 0, 0, 0.0
-            frame = FRAME_GLOBAL if frame in GLOBAL_FRAMES else frame
-        f32 = lambda v: float(np.float32(v))  # noqa: E731  (the wire carries float32)
-        return MissionItem(command=it.command, frame=frame, param1=f32(it.param1), param2=f32(p2), param3=f32(p3),
-                           param4=f32(p4), x=int(x), y=int(y), z=z, autocontinue=int(it.autocontinue),
-                           mission_type=it.mission_type)
-
     def _validate(self, up: Upload, msg) -> int:
         """ACCEPTED or the MAV_MISSION_RESULT that ends the upload (ArduPilot item checks)."""
         if msg.command not in KNOWN_COMMANDS:
-            return UNSUPPORTED
+            return MISSION_UNSUPPORTED
         if math.isnan(msg.param1) or math.isinf(msg.param1):
-            return INVALID_PARAM1
+            return MISSION_INVALID_PARAM1
         if up.mission_type == MISSION_TYPE_MISSION and msg.seq == 0:
-            return ACCEPTED  # home: accepted and discarded
+            return MISSION_ACCEPTED  # home: accepted and discarded
         if msg.command in LOCATION_COMMANDS:
-            if msg.frame not in GLOBAL_FRAMES:
-                return UNSUPPORTED_FRAME
-            lat, lon = (msg.x, msg.y) if msg.get_type() == "MISSION_ITEM_INT" else (msg.x * 1e7, msg.y * 1e7)
+            if msg.frame not in LOCATION_FRAMES:
+                return MISSION_UNSUPPORTED_FRAME
+            lat, lon = scaled_xy(msg)
             if not (-90e7 <= lat <= 90e7):
-                return INVALID_PARAM5_X
+                return MISSION_INVALID_PARAM5_X
             if not (-180e7 <= lon <= 180e7):
-                return INVALID_PARAM6_Y
+                return MISSION_INVALID_PARAM6_Y
             if not math.isfinite(msg.z):
-                return INVALID_PARAM7
+                return MISSION_INVALID_PARAM7
         if msg.command == CMD_DO_JUMP and not (1 <= msg.param1 < up.count):
-            return ERROR
-        return ACCEPTED
+            return MISSION_ERROR
+        return MISSION_ACCEPTED
 
     # ---- handlers -----------------------------------------------------------
     def _on_count(self, msg) -> None:
         mt = msg.mission_type
         if mt not in self.stored:
-            self._ack(msg, UNSUPPORTED, mt)
+            self._ack(msg, MISSION_UNSUPPORTED, mt)
             return
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         up = self.uploads.get(mt)
         if up is not None and up.partner != src:
-            self._ack(msg, DENIED, mt)
+            self._ack(msg, MISSION_DENIED, mt)
             return
         if not self._storage_ready():
             self._text("Only 0 items are supported")
-            self._ack(msg, NO_SPACE, mt)
+            self._ack(msg, MISSION_NO_SPACE, mt)
             return
         limit = self.limit(mt)
         if msg.count > limit:
             self._text(f"Only {limit} items are supported")
-            self._ack(msg, NO_SPACE, mt)
+            self._ack(msg, MISSION_NO_SPACE, mt)
             return
         self.uploads.pop(mt, None)
         if msg.count == 0 or (mt == MISSION_TYPE_MISSION and msg.count == 1):
             self.stored[mt] = []
             self._on_change(mt)
-            self._ack(msg, ACCEPTED, mt)
+            self._ack(msg, MISSION_ACCEPTED, mt)
             return
         if not self.config.atomic_upload:  # ArduPilot: MISSION_COUNT truncates the stored mission at once
             keep = msg.count - 1 if mt == MISSION_TYPE_MISSION else msg.count
@@ -268,24 +217,20 @@ class MissionServer:
         up = self.uploads.get(mt)
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if up is None or up.partner != src:
-            self._ack(msg, ERROR, mt)
+            self._ack(msg, MISSION_ERROR, mt)
             return
         if msg.seq != up.next_seq:
-            self._ack(msg, INVALID_SEQUENCE, mt)
+            self._ack(msg, MISSION_INVALID_SEQUENCE, mt)
             return
         res = self._validate(up, msg)
-        if res != ACCEPTED:
+        if res != MISSION_ACCEPTED:
             self._fail(up, res, None)
             return
         self.stats["items_rx"] += 1
-        is_float = msg.get_type() == "MISSION_ITEM"
-        if is_float and msg.seq == 0:
+        if msg.get_type() == "MISSION_ITEM" and msg.seq == 0:
             self._text("got MISSION_ITEM; GCS should send MISSION_ITEM_INT")
         if not (mt == MISSION_TYPE_MISSION and msg.seq == 0):
-            x, y = (int(round(msg.x * 1e7)), int(round(msg.y * 1e7))) if is_float else (msg.x, msg.y)
-            item = self._store_form(MissionItem(command=msg.command, frame=msg.frame, param1=msg.param1,
-                                                param2=msg.param2, param3=msg.param3, param4=msg.param4, x=x, y=y,
-                                                z=msg.z, autocontinue=msg.autocontinue, mission_type=mt))
+            item = stored_item(item_from_msg(msg), self.config.vehicle_type)
             if self.config.atomic_upload:
                 up.items.append(item)
             else:
@@ -306,7 +251,7 @@ class MissionServer:
             self.stats["uploads_ok"] += 1
             if mt == MISSION_TYPE_MISSION:
                 self._text("Flight plan received")
-            self._send(mavlink.MAVLink_mission_ack_message(src[0], src[1], ACCEPTED, mt))
+            self._send(mavlink.MAVLink_mission_ack_message(src[0], src[1], MISSION_ACCEPTED, mt))
         elif self.config.item_turnaround_s > 0:  # the autopilot's loop sets the pace (notes: "Upload speed")
             up.t_last_req = now + self.config.item_turnaround_s - self.config.rerequest_s
         else:
@@ -315,10 +260,10 @@ class MissionServer:
     def _on_request_list(self, msg) -> None:
         mt = msg.mission_type
         if mt not in self.stored:
-            self._ack(msg, UNSUPPORTED, mt)
+            self._ack(msg, MISSION_UNSUPPORTED, mt)
             return
         if mt in self.uploads:
-            self._ack(msg, DENIED, mt)
+            self._ack(msg, MISSION_DENIED, mt)
             return
         self._send(mavlink.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
                                                          self.count(mt), mt))
@@ -326,55 +271,35 @@ class MissionServer:
     def _on_request(self, msg) -> None:
         mt = msg.mission_type
         if mt not in self.stored:
-            self._ack(msg, UNSUPPORTED, mt)
+            self._ack(msg, MISSION_UNSUPPORTED, mt)
             return
         if mt in self.uploads:
-            self._ack(msg, DENIED, mt)
+            self._ack(msg, MISSION_DENIED, mt)
             return
         n = self.count(mt)
         if msg.seq >= n:
             self._send(mavlink.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), n, mt))
-            self._ack(msg, INVALID_SEQUENCE, mt)
+            self._ack(msg, MISSION_INVALID_SEQUENCE, mt)
             return
-        it = self.items(mt)[msg.seq]
-        ts, tc = msg.get_srcSystem(), msg.get_srcComponent()
-        if msg.get_type() == "MISSION_REQUEST_INT":
-            out = mavlink.MAVLink_mission_item_int_message(ts, tc, msg.seq, it.frame, it.command, 0, it.autocontinue,
-                                                           it.param1, it.param2, it.param3, it.param4, it.x, it.y,
-                                                           it.z, mt)
-        else:
-            out = mavlink.MAVLink_mission_item_message(ts, tc, msg.seq, it.frame, it.command, 0, it.autocontinue,
-                                                       it.param1, it.param2, it.param3, it.param4, it.x / 1e7,
-                                                       it.y / 1e7, it.z, mt)
-        self._send(out)
+        encode = item_int_msg if msg.get_type() == "MISSION_REQUEST_INT" else item_float_msg
+        self._send(encode(self.items(mt)[msg.seq], msg.seq, msg.get_srcSystem(), msg.get_srcComponent(), mt))
 
     def _on_clear(self, msg) -> None:
         mt = msg.mission_type
         types = list(self.stored) if mt == MISSION_TYPE_ALL else [mt]
         if any(t not in self.stored for t in types):
-            self._ack(msg, UNSUPPORTED, mt)
+            self._ack(msg, MISSION_UNSUPPORTED, mt)
             return
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if any(t in self.uploads and self.uploads[t].partner != src for t in types):
-            self._ack(msg, DENIED, mt)
+            self._ack(msg, MISSION_DENIED, mt)
             return
         for t in types:
             self.uploads.pop(t, None)
             self.stored[t] = []
             self._on_change(t)
-        self._ack(msg, ACCEPTED, mt)
+        self._ack(msg, MISSION_ACCEPTED, mt)
 
     def _on_ack(self, msg) -> None:
         """The ground's ACK ends a download; nothing to do (downloads hold no state)."""
-
-
-def item_from_msg(msg) -> MissionItem:
-    """A MISSION_ITEM_INT/MISSION_ITEM message as a MissionItem (float lat/lon rounded to 1e-7)."""
-    if msg.get_type() == "MISSION_ITEM":
-        x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
-    else:
-        x, y = msg.x, msg.y
-    return MissionItem(command=msg.command, frame=msg.frame, param1=msg.param1, param2=msg.param2,
-                       param3=msg.param3, param4=msg.param4, x=x, y=y, z=msg.z, autocontinue=msg.autocontinue,
-                       mission_type=msg.mission_type)
 

@@ -19,33 +19,38 @@ import math
 import time
 from dataclasses import dataclass
 
-from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_DELAY, CMD_NAV_LAND, CMD_NAV_LOITER_TIME, CMD_NAV_LOITER_UNLIM, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, FRAME_GLOBAL, FRAME_GLOBAL_INT, NAV_COMMANDS, MissionItem
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from sitl.mavlink import ardupilot_profile
+from sitl.mavlink.protocol import (AMSL_FRAMES, CMD_DO_CHANGE_SPEED, CMD_DO_JUMP, CMD_NAV_DELAY, CMD_NAV_LAND,
+                                   CMD_NAV_LOITER_TIME, CMD_NAV_LOITER_TO_ALT, CMD_NAV_LOITER_TURNS,
+                                   CMD_NAV_LOITER_UNLIM, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_SPLINE_WAYPOINT,
+                                   CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, NAV_COMMANDS, MissionItem)
 from sitl.vehicle.kinematics import CopterModel, KinState, PlaneModel, inv, turn_angle
 
-CMD_DO_JUMP = 177
-CMD_NAV_LOITER_TURNS = 18
-CMD_NAV_LOITER_TO_ALT = 31
-CMD_NAV_SPLINE_WAYPOINT = 82
 # NAV commands of this autopilot: missionplan's set plus spline waypoints (flown as waypoints) and
 # loiter turns / loiter to altitude (flown as a short loiter)
 SIM_NAV_COMMANDS = NAV_COMMANDS | {CMD_NAV_LOITER_TURNS, CMD_NAV_LOITER_TO_ALT, CMD_NAV_SPLINE_WAYPOINT}
 # ArduPilot's STATUSTEXT names of mission commands ("Mission: 2 WP", "Reached command #2")
-COMMAND_TEXT = {16: "WP", 17: "LoitUnlim", 18: "LoitTurns", 31: "LoitAltitude", 82: "SplineWP", 19: "LoitTime", 20: "RTL", 21: "Land", 22: "Takeoff", 93: "Delay",
-                177: "Jump", 178: "ChangeSpeed"}
-COPTER_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9,
-                "BRAKE": 17}
-PLANE_MODES = {"MANUAL": 0, "CIRCLE": 1, "FBWA": 5, "AUTO": 10, "RTL": 11, "LOITER": 12, "TAKEOFF": 13,
-               "GUIDED": 15}
+COMMAND_TEXT = {CMD_NAV_WAYPOINT: "WP", CMD_NAV_LOITER_UNLIM: "LoitUnlim", CMD_NAV_LOITER_TURNS: "LoitTurns",
+                CMD_NAV_LOITER_TO_ALT: "LoitAltitude", CMD_NAV_SPLINE_WAYPOINT: "SplineWP",
+                CMD_NAV_LOITER_TIME: "LoitTime", CMD_NAV_RETURN_TO_LAUNCH: "RTL", CMD_NAV_LAND: "Land",
+                CMD_NAV_TAKEOFF: "Takeoff", CMD_NAV_DELAY: "Delay", CMD_DO_JUMP: "Jump", CMD_DO_CHANGE_SPEED: "ChangeSpeed"}
+# the flight modes this autopilot flies (ArduPilot's numbers)
+COPTER_MODES = {m: ardupilot_profile.COPTER_MODES[m]
+                for m in ("STABILIZE", "ALT_HOLD", "AUTO", "GUIDED", "LOITER", "RTL", "LAND", "BRAKE")}
+PLANE_MODES = {m: ardupilot_profile.PLANE_MODES[m]
+               for m in ("MANUAL", "CIRCLE", "FBWA", "AUTO", "RTL", "LOITER", "TAKEOFF", "GUIDED")}
 # MISSION_STATE (MISSION_CURRENT.mission_state)
-MS_NO_MISSION, MS_NOT_STARTED, MS_ACTIVE, MS_PAUSED, MS_COMPLETE = 1, 2, 3, 4, 5
+MS_NO_MISSION, MS_NOT_STARTED, MS_ACTIVE, MS_PAUSED, MS_COMPLETE = (
+    mavlink.MISSION_STATE_NO_MISSION, mavlink.MISSION_STATE_NOT_STARTED, mavlink.MISSION_STATE_ACTIVE,
+    mavlink.MISSION_STATE_PAUSED, mavlink.MISSION_STATE_COMPLETE)
 LANDED_ALT_M = 0.05
 LAND_SLOW_BELOW_M = 10.0
 GUIDED_VEL_TIMEOUT_S = 3.0
 # ArduCopter applies a DO_CHANGE_SPEED to the leg's S-curve only late (notes: a one-step diagonal never
 # reaches its speed); calibrated on the grid-flight tlogs (tools/calibrate_copter.py)
 SPEED_CHANGE_DELAY_S = 3.0
-PLANE_TAKEOFF_PITCH_CLIMB = 5.0
 
 
 def finite(x: float, default: float = 0.0) -> float:
@@ -242,7 +247,7 @@ class Navigator:
 
     # ---- internals ----------------------------------------------------------
     def _alt_of(self, it: MissionItem) -> float:
-        if it.frame in (FRAME_GLOBAL, FRAME_GLOBAL_INT):
+        if it.frame in AMSL_FRAMES:
             return it.z
         return self.home[2] + it.z
 
