@@ -1,7 +1,8 @@
 """The ground-station client: everything a GCS does with a vehicle over a link.
 
-Public names: ``MissionClient``, ``UploadEngine``, ``DownloadEngine``, ``TransferError``,
-``compare_items`` (:mod:`.transfer`); ``FleetUploader`` (:mod:`.fleet_upload`);
+Public names: ``MissionClient``, ``TransferError``, ``TransferReport`` (:mod:`.transfer`);
+``UploadEngine``, ``DownloadEngine``, ``Turnaround`` (:mod:`.transfer_engine`); ``compare_items``
+(:mod:`.verify`); ``FleetUploader`` (:mod:`.fleet_upload`);
 ``CommandClient``, ``CommandFailed`` (:mod:`.command_client`); ``start_fleet``
 (:mod:`.fleet_start`); ``FlightMonitor``, ``LiveView``, ``tracks_from_tlog`` (:mod:`.monitor`);
 ``make_keeper``, ``MODES`` (:mod:`.timekeeping`); ``SearchSchedule``, ``plan_clock``

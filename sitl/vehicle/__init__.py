@@ -77,7 +77,9 @@ Conventions other parts of missionplan rely on:
 
 Modules: config (VehicleConfig), faults (Faults), mission_server (protocol),
 navigator (modes, mission runner), kinematics (copter/plane on WGS84), fence,
-params, signing, vehicle (SimVehicle), fleet (SimFleet, SimClock), offline (fly).
+params, commands (the COMMAND_LONG/INT table), telemetry (streams), vehicle
+(SimVehicle), fleet (SimFleet, SimClock), offline (fly). Signing, the item codec
+and ArduPilot's storage rules are :mod:`sitl.mavlink`'s (shared with the client).
 """
 
 from sitl.vehicle.config import VehicleConfig

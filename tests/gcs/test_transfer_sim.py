@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, MISSION_TYPE_FENCE, MISSION_TYPE_RALLY, MissionItem
+from sitl.mavlink.protocol import CMD_NAV_WAYPOINT, MISSION_TYPE_FENCE, MISSION_TYPE_RALLY, MissionItem
 from missionplan.export.mission import VehicleMission
 from sitl.mavlink.link import Link
 from sitl.launch.relay import Impairment, UdpRelay

@@ -4,7 +4,6 @@ autopilot stores them so, and verification accepts them (seen on real ArduCopter
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import pytest
 

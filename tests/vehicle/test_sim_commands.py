@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import pytest
 
-from sitl.mavlink.protocol import CMD_NAV_TAKEOFF, MissionItem
+from sitl.mavlink.protocol import (CMD_DO_REPOSITION, CMD_NAV_TAKEOFF, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                   MissionItem, deg_to_int)
 from sitl.vehicle import SimFleet
 from sitl.vehicle.offline import fly
 
@@ -133,5 +135,32 @@ def test_set_message_interval_changes_the_stream_rate():
             assert rate("GLOBAL_POSITION_INT", 0.5) == 0
             assert c.command(511, 33, 0) == 0  # back to the default (10 Hz sim, capped at 40/s wall)
             assert rate("GLOBAL_POSITION_INT") > 25
+        finally:
+            c.close()
+
+
+@pytest.mark.timeout(60)
+def test_do_reposition_altitude_is_amsl_in_command_long_and_amsl_frames():
+    """DO_REPOSITION's param 7: above mean sea level in a COMMAND_LONG (no frame field; ArduPilot converts it
+    to a COMMAND_INT in MAV_FRAME_GLOBAL) and in COMMAND_INT's AMSL frames, above home in the relative ones.
+    The COMMAND_LONG case was unreachable (``frame in (None, ...) and frame is not None``): it flew home + p7."""
+    from sitl.vehicle.kinematics import fwd
+
+    items = [home_item(), MissionItem(CMD_NAV_TAKEOFF, 3, z=ALT)] + path_items([(0.0, 150.0)])
+    lat, lon = fwd(HOME[0], HOME[1], 90.0, 100.0)
+    amsl = HOME[2] + 40.0
+    with SimFleet(1, base_port=0, speedup=20) as fleet:
+        v, c = started(fleet)
+        try:
+            assert c.upload(items) == 0
+            assert c.set_mode(4) == 0 and c.arm() == 0
+            assert c.command(CMD_DO_REPOSITION, -1, 0, 0, math.nan, lat, lon, amsl) == 0  # COMMAND_LONG: degrees
+            assert v.nav.guided["alt"] == pytest.approx(amsl)
+            assert v.nav.guided["lat"] == pytest.approx(lat) and v.nav.guided["lon"] == pytest.approx(lon)
+            for frame, z, want in ((FRAME_GLOBAL_RELATIVE_ALT_INT, 25.0, HOME[2] + 25.0), (FRAME_GLOBAL_INT, amsl, amsl)):
+                c.mav.command_int_send(1, 1, frame, CMD_DO_REPOSITION, 0, 0, -1, 0, 0, math.nan, deg_to_int(lat),
+                                       deg_to_int(lon), z)
+                assert c.wait("COMMAND_ACK", lambda m: m.command == CMD_DO_REPOSITION).result == 0
+                assert v.nav.guided["alt"] == pytest.approx(want)
         finally:
             c.close()

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_DELAY, CMD_NAV_LAND, CMD_NAV_LOITER_TIME, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, MissionItem, deg_to_int
+from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_DELAY, CMD_NAV_LAND, CMD_NAV_LOITER_TIME, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, MissionItem, deg_to_int
 from sitl.vehicle import SimFleet, VehicleConfig
 from sitl.vehicle.kinematics import fwd, inv
 from sitl.vehicle.offline import fly

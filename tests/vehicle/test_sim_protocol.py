@@ -11,6 +11,7 @@ import math
 import time
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION, MissionItem
 from sitl.vehicle import SimFleet, VehicleConfig
@@ -178,6 +179,16 @@ def test_item_errors_are_terminal(sim):
     assert c.upload(ned, eager=False) == 2  # UNSUPPORTED_FRAME
     jump = list(base) + [MissionItem(177, 0, 40.0, 1.0)]
     assert c.upload(jump, eager=False) == 1  # DO_JUMP target beyond the mission: ERROR
+
+
+@pytest.mark.parametrize("command", [0, 3, mavlink.MAV_CMD_ENUM_END])
+def test_numbers_that_are_no_mav_cmd_are_unsupported(sim, command):
+    """Only MAV_CMD values are commands: the set of known commands was every dialect constant whose name starts
+    with MAV_CMD_, which let in MAV_CMD_DO_AUX_FUNCTION_SWITCH_LEVEL_* (0-3) and MAV_CMD_ENUM_END."""
+    fleet, v, c = sim()
+    items = list(square_mission(2))
+    items[2] = MissionItem(command, 2)
+    assert c.upload(items, eager=False) == 3  # UNSUPPORTED
 
 
 def test_failed_upload_atomic_and_ardupilot(sim):

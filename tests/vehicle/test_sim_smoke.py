@@ -7,9 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from sitl.mavlink.protocol import CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, FRAME_GLOBAL_RELATIVE_ALT_INT, MissionItem, deg_to_int
 from sitl.vehicle import SimFleet
-from sitl.vehicle.kinematics import fwd
 
 from helpers.sim_client import SimClient
 from helpers.sim_missions import HOME, square_mission
