@@ -35,7 +35,8 @@ SIM_NAV_COMMANDS = NAV_COMMANDS | {CMD_NAV_LOITER_TURNS, CMD_NAV_LOITER_TO_ALT, 
 COMMAND_TEXT = {CMD_NAV_WAYPOINT: "WP", CMD_NAV_LOITER_UNLIM: "LoitUnlim", CMD_NAV_LOITER_TURNS: "LoitTurns",
                 CMD_NAV_LOITER_TO_ALT: "LoitAltitude", CMD_NAV_SPLINE_WAYPOINT: "SplineWP",
                 CMD_NAV_LOITER_TIME: "LoitTime", CMD_NAV_RETURN_TO_LAUNCH: "RTL", CMD_NAV_LAND: "Land",
-                CMD_NAV_TAKEOFF: "Takeoff", CMD_NAV_DELAY: "Delay", CMD_DO_JUMP: "Jump", CMD_DO_CHANGE_SPEED: "ChangeSpeed"}
+                CMD_NAV_TAKEOFF: "Takeoff", CMD_NAV_DELAY: "Delay", CMD_DO_JUMP: "Jump",
+                CMD_DO_CHANGE_SPEED: "ChangeSpeed"}
 # the flight modes this autopilot flies (ArduPilot's numbers)
 COPTER_MODES = {m: ardupilot_profile.COPTER_MODES[m]
                 for m in ("STABILIZE", "ALT_HOLD", "AUTO", "GUIDED", "LOITER", "RTL", "LAND", "BRAKE")}
@@ -162,7 +163,7 @@ class Navigator:
             return True  # ArduPilot: the same mode again changes nothing (a GUIDED target survives)
         if name == "AUTO":
             if len(self.items) <= 1:
-                self.events.text("Mode change to AUTO failed: no mission", 4)
+                self.events.text("Mode change to AUTO failed: no mission", mavlink.MAV_SEVERITY_WARNING)
                 return False
             if self.mode == "AUTO" and self.mission_state == MS_ACTIVE and self.task is not None:
                 return True  # already flying the mission: nothing restarts
@@ -286,7 +287,7 @@ class Navigator:
         while seq < n and guard < 10 * n + 10:
             guard += 1
             it = self.items[seq]
-            self.events.text(f"Mission: {seq} {COMMAND_TEXT.get(it.command, it.command)}", 6)
+            self.events.text(f"Mission: {seq} {COMMAND_TEXT.get(it.command, it.command)}", mavlink.MAV_SEVERITY_INFO)
             if it.command in SIM_NAV_COMMANDS:
                 self.current = seq
                 self.mission_state = MS_ACTIVE
@@ -307,7 +308,7 @@ class Navigator:
             seq += 1
         self.task = None
         self.mission_state = MS_COMPLETE
-        self.events.text("Mission complete", 6)
+        self.events.text("Mission complete", mavlink.MAV_SEVERITY_INFO)
         self._hold_here()
 
     def _start_nav(self, seq: int, it: MissionItem) -> None:
@@ -419,7 +420,7 @@ class Navigator:
             self._prev_wp = (task.lat, task.lon)
         self._reached(task.seq)
         if task.seq:
-            self.events.text(f"Reached command #{task.seq}", 6)
+            self.events.text(f"Reached command #{task.seq}", mavlink.MAV_SEVERITY_INFO)
         self.task = None
         if task.seq == 0:  # a commanded take-off / RTL, not a mission item
             self._hold_here()
@@ -526,7 +527,7 @@ class Navigator:
             self.task = None
             if seq:
                 self._reached(seq)
-                self.events.text(f"Reached command #{seq}", 6)
+                self.events.text(f"Reached command #{seq}", mavlink.MAV_SEVERITY_INFO)
                 self.mission_state = MS_COMPLETE
             self.events.landed()
 

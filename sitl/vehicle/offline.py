@@ -25,7 +25,7 @@ class _Recorder:
         """Record a MISSION_ITEM_REACHED."""
         self.reached_log.append((self.nav.t, seq))
 
-    def text(self, msg, severity=6):
+    def text(self, msg, severity):
         """Record a STATUSTEXT."""
         self.texts.append(msg)
 

@@ -21,8 +21,9 @@ import traceback
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.mavlink.protocol import (AMSL_FRAMES, CMD_NAV_WAYPOINT, COMP_ID_AUTOPILOT, FRAME_GLOBAL, MAV_TYPE_GCS,
-                                   MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MISSION_TYPE_RALLY, TYPEMASK_POSITION_IGNORE,
-                                   TYPEMASK_VELOCITY_IGNORE, TYPEMASK_Z_IGNORE, MissionItem, deg_to_int)
+                                   MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MISSION_TYPE_RALLY,
+                                   TYPEMASK_POSITION_IGNORE, TYPEMASK_VELOCITY_IGNORE, TYPEMASK_Z_IGNORE, MissionItem,
+                                   deg_to_int)
 from sitl.mavlink.signing import VerifyingMAVLink, make_signing
 from sitl.vehicle.commands import VehicleCommands
 from sitl.vehicle.config import VehicleConfig
@@ -53,7 +54,7 @@ class _Events:
         self.v.reached_log.append((self.v.nav.t, seq))
         self.v.send(mavlink.MAVLink_mission_item_reached_message(seq))
 
-    def text(self, msg: str, severity: int = SEVERITY_INFO) -> None:
+    def text(self, msg: str, severity: int) -> None:
         """STATUSTEXT."""
         self.v.statustext(msg, severity)
 
