@@ -83,9 +83,9 @@ def x25crc(data: bytes, crc: int = 0xFFFF) -> int:
     return _rev16(binascii.crc_hqx(bytes(data).translate(_REV8), _rev16(crc)))
 
 
-MAVLINK2_STX = 0xFD
-IFLAG_SIGNED = 0x01
-SIGNATURE_LEN = 13  # link id (1) + timestamp (6) + signature (6)
+MAVLINK2_STX = mavlink.PROTOCOL_MARKER_V2
+IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN  # link id (1) + timestamp (6) + signature (6)
 
 
 _SEQ_CRC_DELTA: dict[int, tuple[int, ...]] = {}

@@ -122,7 +122,6 @@ class SimVehicle:
         self._t_fence = 0.0
         self._booted_text = False
         self._ekf_text = False
-        self._wall0 = time.monotonic()
         self._handlers = {
             "HEARTBEAT": self._on_heartbeat, "COMMAND_LONG": self.commands.on_command_long,
             "COMMAND_INT": self.commands.on_command_int,
