@@ -14,7 +14,7 @@ import threading
 import time
 import traceback
 
-from sitl.mavlink.link import in_process_peer
+from sitl.mavlink.fastpath import in_process_peer
 from sitl.vehicle.config import VehicleConfig
 from sitl.vehicle.faults import Faults
 from sitl.vehicle.vehicle import SimVehicle
@@ -162,13 +162,6 @@ class SimFleet:
     def sim_time(self) -> float:
         """Current simulation time of the fleet clock (s)."""
         return self.clock.now()
-
-    def wait_sim(self, sim_seconds: float) -> None:
-        """Sleep for ``sim_seconds`` of simulation time (a manual clock is advanced instead)."""
-        if self.manual_clock:
-            self.advance(sim_seconds)
-        else:
-            time.sleep(sim_seconds / self.speedup)
 
     def advance(self, sim_seconds: float, timeout: float = 60.0) -> float:
         """Manual clock: run every vehicle ``sim_seconds`` further and wait until they are there."""

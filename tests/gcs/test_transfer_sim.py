@@ -13,11 +13,12 @@ import time
 
 import pytest
 
-from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, MISSION_TYPE_FENCE, MISSION_TYPE_RALLY, MissionItem
+from sitl.mavlink.protocol import CMD_NAV_WAYPOINT, MISSION_TYPE_FENCE, MISSION_TYPE_RALLY, MissionItem
 from missionplan.export.mission import VehicleMission
 from sitl.mavlink.link import Link
 from sitl.launch.relay import Impairment, UdpRelay
-from sitl.gcs.transfer import MissionClient, TransferError, compare_items
+from sitl.gcs.transfer import MissionClient, TransferError
+from sitl.gcs.verify import compare_items
 from sitl.gcs.fleet_upload import FleetUploader
 from sitl.vehicle import SimFleet, VehicleConfig
 from helpers.sim_missions import LAT0, LON0, fence_items, mission, rally_items

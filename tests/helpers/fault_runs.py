@@ -19,7 +19,9 @@ from pathlib import Path
 
 from sitl.mavlink.link import Link, LinkError
 from sitl.launch.relay import Impairment, UdpRelay
-from sitl.gcs.transfer import NO_PROGRESS_TIMEOUT_S, MissionClient, TransferError, compare_items
+from sitl.gcs.transfer import MissionClient, TransferError
+from sitl.gcs.transfer_engine import NO_PROGRESS_TIMEOUT_S
+from sitl.gcs.verify import compare_items
 from sitl.vehicle import SimFleet, VehicleConfig
 
 from helpers import sim_missions

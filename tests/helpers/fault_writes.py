@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from sitl.gcs.transfer import compare_items
+from sitl.gcs.verify import compare_items
 
 from helpers.fault_runs import WORKERS_WRITE, Run, pool_map, vehicle_config, vehicle_fleet
 
