@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -43,16 +42,17 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
 
 from missionplan.study.generate import generate_scenario  # noqa: E402
 from missionplan.world.grid import Grid  # noqa: E402
 from missionplan.planning.make import make_plan  # noqa: E402
 from missionplan.core.scenario import load_scenario  # noqa: E402
+from helpers.plan_fingerprints import BOUND_RTOL, compare  # noqa: E402
 
 METHODS = ("gmm-rhc", "rhc", "voronoi-rhc", "hill-climbing", "best")
 STEPS = (100, 300, 500)
 MISSIONS = ("paper-scenario-1", "paper-scenario-2", "random-1", "random-2", "random-3")
-BOUND_RTOL = 1e-9
 """Relative tolerance of a bound's numbers against the reference."""
 
 
@@ -97,31 +97,6 @@ def fingerprints(quick: bool = False, bound: bool = False, methods=METHODS, step
     plans = {k: v for k, v in out.items() if isinstance(v, str)}
     out["ALL"] = hashlib.sha256(json.dumps(plans, sort_keys=True).encode()).hexdigest()[:16]
     return out
-
-
-def same_entry(ref, new, rtol: float = BOUND_RTOL) -> bool:
-    """A plan hash equal, or a bound's numbers within ``rtol`` (and the same names, None where None)."""
-    if isinstance(ref, str) or isinstance(new, str):
-        return ref == new
-    if set(ref) != set(new):
-        return False
-    for name, a in ref.items():
-        b = new[name]
-        if a is None or b is None:
-            if a is not b:
-                return False
-        elif not math.isclose(a, b, rel_tol=rtol, abs_tol=0.0):
-            return False
-    return True
-
-
-def compare(ref: dict, new: dict, rtol: float = BOUND_RTOL) -> tuple[list[str], list[str], int]:
-    """(changed keys, keys missing from the reference, number of entries compared); "ALL" is skipped
-    (a summary of the plans' entries, each compared on its own)."""
-    keys = [k for k in new if k != "ALL"]
-    changed = [k for k in keys if k in ref and not same_entry(ref[k], new[k], rtol)]
-    missing = [k for k in keys if k not in ref]
-    return changed, missing, len(keys) - len(missing)
 
 
 def _show(v) -> str:
