@@ -6,6 +6,9 @@ Layout of ``OUTDIR`` (all files written atomically):
 - ``plan.json``: a copy of the plan (the flight report recomputes payoff from it);
 - ``vehicle-<id>.plan``: QGroundControl plan (mission, geofence, rally points);
 - ``vehicle-<id>.waypoints``: Mission Planner ``QGC WPL 110`` (the same mission);
+- ``vehicle-<id>-fence.waypoints``, ``vehicle-<id>-rally.waypoints``: the fence and the rally
+  points as ``QGC WPL 110`` for MAVProxy's ``fence load`` / ``rally load`` and Mission Planner's
+  Fence / Rally plan modes (:mod:`missionplan.export.formats.wpl`; none when a vehicle has none);
 - ``search.geojson``: paths, zones and subregions for GIS tools.
 
 Manifest (``format`` "missionplan-mission-set", ``version`` 1)::
@@ -16,7 +19,8 @@ Manifest (``format`` "missionplan-mission-set", ``version`` 1)::
      "origin": {"lat", "lon", "alt_amsl_m"}, "options": {...},
      "search_start_utc" ("HH:MM:SS" | null), "arrival_spread_s", "min_separation_m", "warnings": [...],
      "geojson": "search.geojson",
-     "vehicles": [{"id", "plan_file", "waypoints_file", "vehicle_type", "cruise_speed_m_s",
+     "vehicles": [{"id", "plan_file", "waypoints_file", "fence_file", "rally_file" (null when empty),
+                   "vehicle_type", "cruise_speed_m_s",
                    "search_seq": [first, last], "timeline_s": [t | null per mission item],
                    "arrival_s", "arrival_mission_s", "items": {"mission", "fence", "rally"},
                    "nav_params": {...}, "fence_params": {...}, "meta": {...}}]}
@@ -31,7 +35,8 @@ seconds after the search start (negative before it, null where not predicted);
 ``arrival_s`` the search-clock time at the end cell, ``arrival_mission_s`` the
 same after MISSION_START (null with ``search_start_utc``). The mission items
 are those of the ``.plan`` (home at seq 0 from ``plannedHomePosition``); the
-``.waypoints`` file must hold the same items and the loader checks it does.
+``.waypoints`` file must hold the same items, the fence and rally files the ``.plan``'s fence and
+rally points, and the loader checks they do.
 """
 
 from __future__ import annotations
@@ -51,9 +56,10 @@ from missionplan.core.scenario import Origin, Scenario, load_scenario
 from missionplan.export.build import MissionBuilder, MissionOptions
 from missionplan.export.formats.geojson import mission_set_geojson, write_geojson
 from missionplan.export.formats.qgc_plan import read_qgc_plan, write_qgc_plan
-from missionplan.export.formats.wpl import read_wpl, write_wpl
+from missionplan.export.formats.wpl import read_wpl, write_items_wpl, write_wpl
 from missionplan.world.geodesy import LocalFrame
 from missionplan.export.mission import VehicleMission
+from sitl.mavlink.protocol import MISSION_TYPE_FENCE, MISSION_TYPE_RALLY
 
 FORMAT = "missionplan-mission-set"
 VERSION = 1
@@ -117,6 +123,15 @@ def vehicle_files(vid: int) -> tuple[str, str]:
     return f"vehicle-{vid}.plan", f"vehicle-{vid}.waypoints"
 
 
+#: manifest key and MAV_MISSION_TYPE of the fence and rally files, in the order they are written
+ITEM_FILES = (("fence_file", MISSION_TYPE_FENCE), ("rally_file", MISSION_TYPE_RALLY))
+
+
+def item_file(vid: int, mission_type: int) -> str:
+    """File name of a vehicle's fence or rally ``.waypoints``."""
+    return f"vehicle-{vid}-{'fence' if mission_type == MISSION_TYPE_FENCE else 'rally'}.waypoints"
+
+
 def _rel(path: Path | None, base: Path) -> str | None:
     if path is None:
         return None
@@ -178,9 +193,13 @@ def _write_set(stage: Path, out: Path, plan: Plan, scenario: Scenario, builder: 
         pf, wf = vehicle_files(vm.vehicle_id)
         write_qgc_plan(vm, stage / pf)
         write_wpl(vm, stage / wf)
+        files = {key: item_file(vm.vehicle_id, kind) if vm.items(kind) else None for key, kind in ITEM_FILES}
+        for (key, kind) in ITEM_FILES:
+            if files[key]:
+                write_items_wpl(vm.items(kind), stage / files[key])
         meta = dict(vm.meta)
         vehicles.append({
-            "id": vm.vehicle_id, "plan_file": pf, "waypoints_file": wf, "vehicle_type": vm.vehicle_type,
+            "id": vm.vehicle_id, "plan_file": pf, "waypoints_file": wf, **files, "vehicle_type": vm.vehicle_type,
             "cruise_speed_m_s": vm.cruise_speed_m_s, "search_seq": list(vm.search_seq),
             "timeline_s": [None if t is None else round(t, 3) for t in vm.timeline_s],
             "arrival_s": meta.get("arrival_s"), "arrival_mission_s": meta.get("arrival_mission_s"),
@@ -264,13 +283,10 @@ def load_mission_set(directory: str | Path) -> MissionSet:
         vm = read_qgc_plan(pfile, vehicle_id=vid)
         wname = v.get("waypoints_file")
         if wname:
-            wpl = read_wpl(d / wname)
-            if len(wpl) != len(vm.mission):
-                raise MissionSetError(d / wname, None, f"holds {len(wpl)} items, {pfile.name} holds {len(vm.mission)}")
-            bad = next((k for k, (a, b) in enumerate(zip(wpl, vm.mission)) if not _same(a, b)), None)
-            if bad is not None:
-                raise MissionSetError(d / wname, f"seq {bad}", f"differs from {pfile.name}: {wpl[bad]} vs "
-                                                               f"{vm.mission[bad]}")
+            _check_copy(d / wname, read_wpl(d / wname), vm.mission, pfile.name, 0)
+        for key, kind in ITEM_FILES:
+            if v.get(key):
+                _check_copy(d / v[key], read_wpl(d / v[key], kind), vm.items(kind), pfile.name, 1)
         timeline = _need(mpath, v, "timeline_s", list, pre)
         if len(timeline) != len(vm.mission):
             raise MissionSetError(mpath, f"{pre}timeline_s", f"holds {len(timeline)} times, the mission "
@@ -310,6 +326,15 @@ def _origin(path: Path, doc: Any) -> Origin | None:
         raise MissionSetError(path, "origin", "must be an object")
     return Origin(float(_need(path, doc, "lat", float, "origin.")), float(_need(path, doc, "lon", float, "origin.")),
                   float(_need(path, doc, "alt_amsl_m", float, "origin.")))
+
+
+def _check_copy(path: Path, got: tuple, want: tuple, plan_name: str, first_seq: int) -> None:
+    """A ``.waypoints`` file must hold the items of the ``.plan`` (``first_seq``: the file's first seq)."""
+    if len(got) != len(want):
+        raise MissionSetError(path, None, f"holds {len(got)} items, {plan_name} holds {len(want)}")
+    bad = next((k for k, (a, b) in enumerate(zip(got, want)) if not _same(a, b)), None)
+    if bad is not None:
+        raise MissionSetError(path, f"seq {bad + first_seq}", f"differs from {plan_name}: {got[bad]} vs {want[bad]}")
 
 
 def _same(a, b) -> bool:

@@ -9,12 +9,27 @@ Top level ``{"fileType": "Plan", "version": 1, "groundStation", "mission",
   item at seq 0, not listed in ``items``), and ``items``: ``{"type":
   "SimpleItem", "autoContinue", "command", "doJumpId" (= seq), "frame",
   "params" (7: params 1-4, lat, lon, alt; null for NaN)}``, plus ``Altitude``,
-  ``AltitudeMode`` (1 relative, 2 AMSL) and ``AMSLAltAboveTerrain`` (null) on
-  items with a position;
+  ``AltitudeMode`` (1 relative, 2 AMSL) and ``AMSLAltAboveTerrain`` on items
+  with a position;
 - ``geoFence`` (version 2): ``polygons`` ``[{"inclusion", "polygon": [[lat,
   lon], ...], "version": 1}]`` and ``circles`` ``[{"inclusion", "circle":
   {"center": [lat, lon], "radius"}, "version": 1}]``;
 - ``rallyPoints`` (version 2): ``points`` ``[[lat, lon, alt], ...]`` (relative).
+
+Written so that QGroundControl 4.4, 5.0 and master and Mission Planner all
+load it (docs/ground-stations.md; checked by tests/helpers/gcs_loaders.py):
+Mission Planner reads the file into C# classes whose ``version``,
+``firmwareType``, ``vehicleType``, ``cruiseSpeed``, ``hoverSpeed``,
+``command``, ``frame`` and ``doJumpId`` are ``int`` and refuses ``10.0`` for
+them, so those are JSON integers (the speeds rounded: they only feed QGC's
+time estimate; the flown speed is in the DO_CHANGE_SPEED items and the
+manifest). ``null`` appears only inside ``params`` (a NaN): QGroundControl
+master refuses it for ``Altitude`` and (builds of December 2025)
+``AMSLAltAboveTerrain``, which is written as the altitude (every QGC reads
+``Altitude`` into it anyway), and Mission Planner refuses it in coordinates.
+Degrees are nudged for the ground stations' truncation (:mod:`._frames`).
+Mission Planner imports only the mission of a ``.plan``; it reads fence and
+rally from the ``-fence`` / ``-rally`` ``.waypoints`` (:mod:`.wpl`).
 
 Frames follow :mod:`._frames` (files hold 3/0, missions 6/5).
 """
@@ -29,7 +44,7 @@ from missionplan.core.errors import InputError
 from missionplan.core.fileio import atomic_write_json, read_json
 from sitl.mavlink.protocol import CMD_NAV_FENCE_CIRCLE_EXCLUSION, CMD_NAV_FENCE_CIRCLE_INCLUSION, CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, CMD_NAV_RALLY_POINT, CMD_NAV_WAYPOINT, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, MAV_TYPE_FIXED_WING, MAV_TYPE_QUADROTOR, MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MISSION_TYPE_RALLY, MissionItem, deg_to_int
 from missionplan.export.mission import VehicleMission
-from missionplan.export.formats._frames import GLOBAL_FRAMES, from_file_frame, to_file_frame
+from missionplan.export.formats._frames import GLOBAL_FRAMES, file_degrees, from_file_frame, to_file_frame
 
 FIRMWARE_ARDUPILOT = 3
 GROUND_STATION = "missionplan"
@@ -43,10 +58,14 @@ def _jnum(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
 
 
+def _latlon(it: MissionItem) -> list[float]:
+    return [file_degrees(it.x), file_degrees(it.y)]
+
+
 def _item_doc(seq: int, it: MissionItem) -> dict[str, Any]:
     glob = it.frame in GLOBAL_FRAMES
-    x = it.x / 1e7 if glob else float(it.x)
-    y = it.y / 1e7 if glob else float(it.y)
+    x = file_degrees(it.x) if glob else float(it.x)
+    y = file_degrees(it.y) if glob else float(it.y)
     doc: dict[str, Any] = {
         "autoContinue": bool(it.autocontinue),
         "command": int(it.command),
@@ -55,9 +74,9 @@ def _item_doc(seq: int, it: MissionItem) -> dict[str, Any]:
         "params": [_jnum(p) for p in it.params] + [_jnum(x), _jnum(y), _jnum(it.z)],
         "type": "SimpleItem",
     }
-    if glob and (it.x or it.y):
-        doc["AMSLAltAboveTerrain"] = None
-        doc["Altitude"] = _jnum(it.z)
+    if glob and (it.x or it.y) and math.isfinite(it.z):
+        doc["AMSLAltAboveTerrain"] = float(it.z)
+        doc["Altitude"] = float(it.z)
         doc["AltitudeMode"] = ALT_MODE_RELATIVE if to_file_frame(it.frame) == FRAME_GLOBAL_RELATIVE_ALT else ALT_MODE_AMSL
     return doc
 
@@ -71,15 +90,20 @@ def _fence_doc(fence: tuple[MissionItem, ...]) -> dict[str, Any]:
             n = max(int(it.param1), 1)
             run = fence[i:i + n]
             polygons.append({"inclusion": it.command == CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
-                             "polygon": [[v.x / 1e7, v.y / 1e7] for v in run], "version": 1})
+                             "polygon": [_latlon(v) for v in run], "version": 1})
             i += n
         elif it.command in (CMD_NAV_FENCE_CIRCLE_INCLUSION, CMD_NAV_FENCE_CIRCLE_EXCLUSION):
-            circles.append({"circle": {"center": [it.x / 1e7, it.y / 1e7], "radius": float(it.param1)},
+            circles.append({"circle": {"center": _latlon(it), "radius": float(it.param1)},
                             "inclusion": it.command == CMD_NAV_FENCE_CIRCLE_INCLUSION, "version": 1})
             i += 1
         else:
             i += 1  # return points etc. have no place in a v2 geoFence
     return {"circles": circles, "polygons": polygons, "version": 2}
+
+
+def _speed(v: float) -> int:
+    """A speed as Mission Planner's ``int`` fields take it (module doc): whole m/s, at least 1."""
+    return max(1, int(round(v)))
 
 
 def plan_document(vm: VehicleMission) -> dict[str, Any]:
@@ -91,16 +115,16 @@ def plan_document(vm: VehicleMission) -> dict[str, Any]:
         "geoFence": _fence_doc(vm.fence),
         "groundStation": GROUND_STATION,
         "mission": {
-            "cruiseSpeed": float(vm.cruise_speed_m_s),
+            "cruiseSpeed": _speed(vm.cruise_speed_m_s),
             "firmwareType": FIRMWARE_ARDUPILOT,
             "globalPlanAltitudeMode": ALT_MODE_RELATIVE if rel else ALT_MODE_AMSL,
-            "hoverSpeed": float(vm.cruise_speed_m_s),
+            "hoverSpeed": _speed(vm.cruise_speed_m_s),
             "items": [_item_doc(seq, it) for seq, it in enumerate(vm.mission) if seq > 0],
-            "plannedHomePosition": [home.x / 1e7, home.y / 1e7, float(home.z)],
+            "plannedHomePosition": [*_latlon(home), float(home.z)],
             "vehicleType": _VEHICLE_TYPE.get(vm.vehicle_type, MAV_TYPE_QUADROTOR),
             "version": 2,
         },
-        "rallyPoints": {"points": [[r.x / 1e7, r.y / 1e7, float(r.z)] for r in vm.rally], "version": 2},
+        "rallyPoints": {"points": [[*_latlon(r), float(r.z)] for r in vm.rally], "version": 2},
         "version": 1,
     }
 
