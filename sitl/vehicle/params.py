@@ -24,7 +24,8 @@ COPTER_DEFAULTS: dict[str, tuple[float, int]] = {
     "LAND_SPEED_HIGH": (0.0, PARAM_TYPE_INT32),  # 0: WPNAV_SPEED_DN
     "RTL_ALT": (1500.0, PARAM_TYPE_INT32),  # cm
     "GUID_TIMEOUT": (3.0, PARAM_TYPE_REAL32),
-    "FENCE_ENABLE": (1.0, PARAM_TYPE_INT32),
+    "FENCE_ENABLE": (1.0, PARAM_TYPE_INT32),  # ArduCopter: 0; here the fence acts once loaded
+    "FENCE_TYPE": (7.0, PARAM_TYPE_INT32),  # ArduCopter's: max altitude + circle + polygons (SYS_STATUS bits)
     "SYSID_THISMAV": (1.0, PARAM_TYPE_INT32),
     # GCS failsafe: 0 off, 1 RTL, 2 AUTO (resume the mission at the current item; in ArduCopter 3.x
     # "continue with mission in AUTO", here also from GUIDED), 5 LAND, 7 BRAKE; after FS_GCS_TIMEOUT s
@@ -44,6 +45,7 @@ PLANE_DEFAULTS: dict[str, tuple[float, int]] = {
     "TECS_SINK_MAX": (5.0, PARAM_TYPE_REAL32),
     "RTL_ALTITUDE": (100.0, PARAM_TYPE_REAL32),  # m
     "FENCE_ENABLE": (1.0, PARAM_TYPE_INT32),
+    "FENCE_TYPE": (4.0, PARAM_TYPE_INT32),  # ArduPlane's: polygons
     "SYSID_THISMAV": (1.0, PARAM_TYPE_INT32),
 }
 

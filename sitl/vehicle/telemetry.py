@@ -39,6 +39,8 @@ SENSOR_PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
            | mavlink.MAV_SYS_STATUS_SENSOR_GPS | SENSOR_AHRS)
+#: FENCE_TYPE bits that count as present without a loaded fence (AC_Fence::present: all but polygons)
+FENCE_TYPES_WITHOUT_ITEMS = mavlink.FENCE_TYPE_ALT_MAX | mavlink.FENCE_TYPE_CIRCLE | mavlink.FENCE_TYPE_ALT_MIN
 HEARTBEAT_MAVLINK_VERSION = 3  # HEARTBEAT.mavlink_version, as every MAVLink 1/2 autopilot sends it
 GUIDED_FLAG_MODES = frozenset({"AUTO", "GUIDED", "RTL", "LAND", "LOITER"})  # HEARTBEAT: MAV_MODE_FLAG_GUIDED_ENABLED
 
@@ -113,17 +115,32 @@ class Telemetry:
         return mavlink.MAVLink_heartbeat_message(vtype, AUTOPILOT_ARDUPILOTMEGA, base, nav.modes[nav.mode], status,
                                                  HEARTBEAT_MAVLINK_VERSION)
 
+    def fence_bits(self) -> tuple[bool, bool, bool]:
+        """SYS_STATUS geofence (present, enabled, healthy) as ArduPilot's AC_Fence sets them.
+
+        present: a configured FENCE_TYPE (polygons only with a fence loaded), so ArduCopter with
+        default parameters and no fence says present; enabled: present and FENCE_ENABLE;
+        healthy unless present and breached (also when absent: MAVProxy prints "fence breach"
+        for a clear health bit).
+        """
+        v = self.v
+        types = int(v.params.get("FENCE_TYPE", 0))
+        present = bool(types & (FENCE_TYPES_WITHOUT_ITEMS | (mavlink.FENCE_TYPE_POLYGON if v.fence_zones else 0)))
+        enabled = present and bool(v.params.get("FENCE_ENABLE", 0)) and bool(types & ~mavlink.FENCE_TYPE_ALT_MIN)
+        return present, enabled, not (present and v.fence_breached)
+
     def sys_status(self):
         v = self.v
-        present = SENSORS | SENSOR_PREARM | (SENSOR_GEOFENCE if v.fence_zones else 0)
-        health = present
-        if v.fence_breached:
-            health &= ~SENSOR_GEOFENCE
+        present = enabled = health = SENSORS | SENSOR_PREARM
+        fence_present, fence_enabled, fence_healthy = self.fence_bits()
+        present |= SENSOR_GEOFENCE if fence_present else 0
+        enabled |= SENSOR_GEOFENCE if fence_enabled else 0
+        health |= SENSOR_GEOFENCE if fence_healthy else 0
         if not v.ekf_ready():
             health &= ~(SENSOR_AHRS | SENSOR_PREARM)
         if v.prearm_failure() is not None:
             health &= ~SENSOR_PREARM
-        return mavlink.MAVLink_sys_status_message(present, present, health, 200, 12600, 1000, 90, 0, 0, 0, 0, 0, 0)
+        return mavlink.MAVLink_sys_status_message(present, enabled, health, 200, 12600, 1000, 90, 0, 0, 0, 0, 0, 0)
 
     def _pos_ints(self):
         s = self.v.nav.state
