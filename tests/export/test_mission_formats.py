@@ -52,13 +52,16 @@ def test_waypoints_load_in_mavwp_item_for_item(which, request, tmp_path):
             assert w.frame == (it.frame if seq == 0 else FILE_FRAME.get(it.frame, it.frame))
             assert w.current == (1 if seq == 0 else 0)
             assert (w.param1, w.param2, w.param3, w.param4) == pytest.approx(it.params, abs=1e-8)
-            if it.frame in (0, 3, 5, 6):
-                assert round(w.x * 1e7) == it.x and round(w.y * 1e7) == it.y
+            if it.frame in (0, 3, 5, 6):  # MAVProxy's wp_to_mission_item_int truncates: exact all the same
+                assert int(w.x * 1e7) == round(w.x * 1e7) == it.x and int(w.y * 1e7) == round(w.y * 1e7) == it.y
             assert w.z == pytest.approx(it.z, abs=1e-6)
         # tab separated, 12 columns, 8 decimals on lat/lon
         lines = path.read_text().splitlines()
-        assert lines[0] == "QGC WPL 110"
-        cols = lines[2].split("\t")
+        assert lines[0] == "QGC WPL 110" and "" not in lines
+        # the take-off's copy for QGroundControl <= 5.0, a comment line to pymavlink, then the take-off
+        assert lines[2].startswith("#") and lines[2].split("\t")[1:] == lines[3].split("\t")[1:]
+        assert lines[3].split("\t")[:4] == ["1", "0", str(FILE_FRAME[vm.mission[1].frame]), "22"]
+        cols = lines[3].split("\t")
         assert len(cols) == 12 and len(cols[8].split(".")[1]) >= 7 and len(cols[9].split(".")[1]) >= 7
         # and our reader gives back exactly the mission
         assert read_wpl(path) == vm.mission
@@ -82,7 +85,7 @@ def test_plan_round_trip(which, request, tmp_path):
         back = read_qgc_plan(path, vehicle_id=vm.vehicle_id)
         assert back.mission == vm.mission
         assert back.fence == vm.fence and back.rally == vm.rally
-        assert back.vehicle_type == vm.vehicle_type and back.cruise_speed_m_s == vm.cruise_speed_m_s
+        assert back.vehicle_type == vm.vehicle_type and back.cruise_speed_m_s == round(vm.cruise_speed_m_s)
 
 
 def test_plan_fields_exact(built):
@@ -92,14 +95,21 @@ def test_plan_fields_exact(built):
     assert doc["fileType"] == "Plan" and doc["version"] == 1 and isinstance(doc["groundStation"], str)
     m = doc["mission"]
     assert m["firmwareType"] == 3 and m["vehicleType"] == 2 and m["version"] == 2
-    assert m["cruiseSpeed"] == m["hoverSpeed"] == vm.cruise_speed_m_s
-    assert m["plannedHomePosition"] == [vm.home.x / 1e7, vm.home.y / 1e7, vm.home.z]
+    # Mission Planner's classes: int fields need JSON integers (10, not 10.0)
+    assert type(m["cruiseSpeed"]) is type(m["hoverSpeed"]) is int and m["cruiseSpeed"] == round(vm.cruise_speed_m_s)
+    assert all(type(m[k]) is int for k in ("firmwareType", "vehicleType", "version"))
+    lat, lon, alt = m["plannedHomePosition"]
+    # nudged a tenth of a unit away from zero: truncating readers (QGC, MP, MAVProxy) get the int value
+    assert (int(lat * 1e7), int(lon * 1e7), alt) == (vm.home.x, vm.home.y, vm.home.z)
+    assert (round(lat * 1e7), round(lon * 1e7)) == (vm.home.x, vm.home.y)
     assert len(m["items"]) == len(vm.mission) - 1
     for seq, item in enumerate(m["items"], start=1):
         assert item["type"] == "SimpleItem" and item["doJumpId"] == seq and isinstance(item["autoContinue"], bool)
+        assert type(item["command"]) is type(item["frame"]) is type(item["doJumpId"]) is int
         assert len(item["params"]) == 7 and item["command"] == vm.mission[seq].command
         if vm.mission[seq].command == CMD_NAV_WAYPOINT:
-            assert item["frame"] == 3 and item["AltitudeMode"] == 1 and item["AMSLAltAboveTerrain"] is None
+            assert item["frame"] == 3 and item["AltitudeMode"] == 1
+            assert item["AMSLAltAboveTerrain"] == item["Altitude"]  # a number: QGC master refuses null
             assert item["Altitude"] == item["params"][6] == vm.mission[seq].z
     g = doc["geoFence"]
     assert g["version"] == 2 and set(g) >= {"polygons", "circles"}

@@ -33,7 +33,8 @@ def test_export_and_load(setup, tmp_path):
     b = MissionBuilder(MissionOptions()).build(plan, sc)
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted([MANIFEST, "plan.json", "search.geojson"] +
-                           [f"vehicle-{v.id}.{ext}" for v in plan.vehicles for ext in ("plan", "waypoints")])
+                           [f"vehicle-{v.id}{ext}" for v in plan.vehicles
+                            for ext in (".plan", ".waypoints", "-fence.waypoints", "-rally.waypoints")])
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
     assert ms.ids == (1, 2, 3) and ms.scenario_name == sc.name
     assert ms.scenario_path == sc.path.resolve() and ms.load_scenario().name == sc.name
@@ -51,7 +52,7 @@ def test_export_and_load(setup, tmp_path):
         assert got.meta["arrival_mission_s"] == want.meta["arrival_mission_s"]
     doc = json.loads((out / MANIFEST).read_text())
     v = doc["vehicles"][0]
-    assert set(v) >= {"id", "plan_file", "waypoints_file", "vehicle_type", "cruise_speed_m_s", "search_seq",
+    assert set(v) >= {"id", "plan_file", "waypoints_file", "fence_file", "rally_file", "vehicle_type", "cruise_speed_m_s", "search_seq",
                       "timeline_s", "arrival_s", "items"}
     assert v["items"]["mission"] == len(ms.vehicles[0].mission)
     assert doc["arrival_spread_s"] <= sc.step_s
@@ -90,7 +91,18 @@ def test_bad_mission_sets(setup, tmp_path):
     cols[8] = "%.8f" % (float(cols[8]) + 1e-5)
     lines[k] = "\t".join(cols)
     wp.write_text("\n".join(lines) + "\n")
-    with pytest.raises(InputError, match=rf"vehicle-2\.waypoints: seq {k - 1}: differs from vehicle-2\.plan"):
+    with pytest.raises(InputError, match=rf"vehicle-2\.waypoints: seq {cols[0]}: differs from vehicle-2\.plan"):
+        load_mission_set(out)
+    export_mission_set(plan, sc, out)
+    fence = out / "vehicle-2-fence.waypoints"
+    lines = fence.read_text().splitlines()
+    fence.write_text("\n".join(lines[:-1]) + "\n")
+    with pytest.raises(InputError, match=r"vehicle-2-fence\.waypoints: holds \d+ items, vehicle-2\.plan holds"):
+        load_mission_set(out)
+    export_mission_set(plan, sc, out)
+    rally = out / "vehicle-1-rally.waypoints"
+    rally.write_text(rally.read_text().replace("\t5100\t", "\t16\t"))
+    with pytest.raises(InputError, match=r"vehicle-1-rally\.waypoints: seq 1: differs from vehicle-1\.plan"):
         load_mission_set(out)
     export_mission_set(plan, sc, out)
     (out / "vehicle-3.plan").unlink()

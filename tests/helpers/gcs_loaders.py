@@ -495,7 +495,8 @@ def mavproxy(path: str | Path, mission_type: int = MISSION_TYPE_MISSION) -> Load
         try:
             loader.load(str(path))
         except Exception as exc:  # MAVProxy prints "Unable to load %s - %s" and sends nothing
-            raise LoadError(f"Unable to load {Path(path).name} - {exc}") from None
+            command = {MISSION_TYPE_MISSION: "wp"}.get(mission_type, KINDS[mission_type])
+            raise LoadError(f"{command} load: {exc}") from None
         sent = [Module().wp_to_mission_item_int(w) for w in loader.wpoints]
     items = tuple(MissionItem(w.command, w.frame, *(_f32(p) for p in (w.param1, w.param2, w.param3, w.param4)),
                               x=int(w.x), y=int(w.y), z=_f32(w.z), autocontinue=int(w.autocontinue),
