@@ -56,10 +56,9 @@ from missionplan.core.scenario import Origin, Scenario, load_scenario
 from missionplan.export.build import MissionBuilder, MissionOptions
 from missionplan.export.formats.geojson import mission_set_geojson, write_geojson
 from missionplan.export.formats.qgc_plan import read_qgc_plan, write_qgc_plan
-from missionplan.export.formats.wpl import read_wpl, write_items_wpl, write_wpl
+from missionplan.export.formats.wpl import ITEM_KINDS, read_wpl, write_items_wpl, write_wpl
 from missionplan.world.geodesy import LocalFrame
 from missionplan.export.mission import VehicleMission
-from sitl.mavlink.protocol import MISSION_TYPE_FENCE, MISSION_TYPE_RALLY
 
 FORMAT = "missionplan-mission-set"
 VERSION = 1
@@ -123,13 +122,9 @@ def vehicle_files(vid: int) -> tuple[str, str]:
     return f"vehicle-{vid}.plan", f"vehicle-{vid}.waypoints"
 
 
-#: manifest key and MAV_MISSION_TYPE of the fence and rally files, in the order they are written
-ITEM_FILES = (("fence_file", MISSION_TYPE_FENCE), ("rally_file", MISSION_TYPE_RALLY))
-
-
-def item_file(vid: int, mission_type: int) -> str:
-    """File name of a vehicle's fence or rally ``.waypoints``."""
-    return f"vehicle-{vid}-{'fence' if mission_type == MISSION_TYPE_FENCE else 'rally'}.waypoints"
+def item_file(vid: int, kind: str) -> str:
+    """File name of a vehicle's fence or rally ``.waypoints`` (``kind``: a key of ``ITEM_KINDS``)."""
+    return f"vehicle-{vid}-{kind}.waypoints"
 
 
 def _rel(path: Path | None, base: Path) -> str | None:
@@ -193,10 +188,11 @@ def _write_set(stage: Path, out: Path, plan: Plan, scenario: Scenario, builder: 
         pf, wf = vehicle_files(vm.vehicle_id)
         write_qgc_plan(vm, stage / pf)
         write_wpl(vm, stage / wf)
-        files = {key: item_file(vm.vehicle_id, kind) if vm.items(kind) else None for key, kind in ITEM_FILES}
-        for (key, kind) in ITEM_FILES:
-            if files[key]:
-                write_items_wpl(vm.items(kind), stage / files[key])
+        files = {}
+        for kind, mission_type in ITEM_KINDS.items():  # manifest keys fence_file, rally_file
+            files[f"{kind}_file"] = item_file(vm.vehicle_id, kind) if vm.items(mission_type) else None
+            if files[f"{kind}_file"]:
+                write_items_wpl(vm.items(mission_type), stage / files[f"{kind}_file"])
         meta = dict(vm.meta)
         vehicles.append({
             "id": vm.vehicle_id, "plan_file": pf, "waypoints_file": wf, **files, "vehicle_type": vm.vehicle_type,
@@ -284,9 +280,10 @@ def load_mission_set(directory: str | Path) -> MissionSet:
         wname = v.get("waypoints_file")
         if wname:
             _check_copy(d / wname, read_wpl(d / wname), vm.mission, pfile.name, 0)
-        for key, kind in ITEM_FILES:
-            if v.get(key):
-                _check_copy(d / v[key], read_wpl(d / v[key], kind), vm.items(kind), pfile.name, 1)
+        for kind, mission_type in ITEM_KINDS.items():
+            if v.get(f"{kind}_file"):
+                name = v[f"{kind}_file"]
+                _check_copy(d / name, read_wpl(d / name, mission_type), vm.items(mission_type), pfile.name, 1)
         timeline = _need(mpath, v, "timeline_s", list, pre)
         if len(timeline) != len(vm.mission):
             raise MissionSetError(mpath, f"{pre}timeline_s", f"holds {len(timeline)} times, the mission "

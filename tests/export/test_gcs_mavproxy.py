@@ -23,7 +23,8 @@ from helpers import mavproxy_run
 from helpers.mavproxy_run import MAVProxyRun
 from helpers.mission_helpers import walk_plan
 from missionplan.core.scenario import load_scenario
-from missionplan.export.missionset import ITEM_FILES, export_mission_set, load_mission_set
+from missionplan.export.formats.wpl import ITEM_KINDS
+from missionplan.export.missionset import export_mission_set, item_file, load_mission_set, vehicle_files
 from sitl.launch import locate
 from sitl.mavlink.ardupilot_profile import stored_item
 from sitl.mavlink.protocol import MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MISSION_TYPE_NAMES, MISSION_TYPE_RALLY
@@ -45,11 +46,9 @@ def mission_set(tmp_path_factory):
 
 
 def load_commands(directory, vm) -> list[str]:
-    names = {MISSION_TYPE_FENCE: "fence", MISSION_TYPE_RALLY: "rally"}
-    files = [f"wp load {directory / f'vehicle-{vm.vehicle_id}.waypoints'}"]
-    files += [f"{names[kind]} load {directory / f'vehicle-{vm.vehicle_id}-{names[kind]}.waypoints'}"
-              for _, kind in ITEM_FILES]
-    return files
+    """MAVProxy's commands for a vehicle's mission, fence and rally files."""
+    return [f"wp load {directory / vehicle_files(vm.vehicle_id)[1]}"] + [
+        f"{kind} load {directory / item_file(vm.vehicle_id, kind)}" for kind in ITEM_KINDS]
 
 
 def differences(vm, mission_type: int, got) -> list[str]:

@@ -14,15 +14,14 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from helpers import gcs_loaders as gl
-from missionplan.export.missionset import ITEM_FILES, load_mission_set
-from missionplan.export.formats.wpl import TAKEOFF_COMMANDS
+from missionplan.export.missionset import item_file, load_mission_set, vehicle_files as set_files
+from missionplan.export.formats.wpl import ITEM_KINDS, TAKEOFF_COMMANDS
 from sitl.mavlink.ardupilot_profile import stored_item
-from sitl.mavlink.protocol import MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MISSION_TYPE_RALLY
+from sitl.mavlink.protocol import MISSION_TYPE_MISSION
 
 FILE_KINDS = ("plan", "waypoints", "fence", "rally")
 FILE_NAMES = {"plan": "`vehicle-<id>.plan`", "waypoints": "`vehicle-<id>.waypoints`",
               "fence": "`vehicle-<id>-fence.waypoints`", "rally": "`vehicle-<id>-rally.waypoints`"}
-_TYPE_OF_KIND = {"fence": MISSION_TYPE_FENCE, "rally": MISSION_TYPE_RALLY}
 _MP_MODE = {"waypoints": "Mission", "fence": "Fence", "rally": "Rally"}
 TAKEOFF_TWICE = "mission with the take-off twice"
 
@@ -79,7 +78,7 @@ def load(ground_station: str, path: Path, file_kind: str):
         version = ground_station.split()[1]
         return {"plan": lambda: gl.qgc_plan(text, version),
                 "waypoints": lambda: gl.qgc_waypoints(text, version)}.get(file_kind, lambda: None)()
-    mission_type = _TYPE_OF_KIND.get(file_kind, MISSION_TYPE_MISSION)
+    mission_type = ITEM_KINDS.get(file_kind, MISSION_TYPE_MISSION)
     if ground_station == "Mission Planner":
         return gl.mission_planner_plan(text) if file_kind == "plan" else gl.mission_planner_waypoints(text,
                                                                                                    mission_type)
@@ -100,7 +99,7 @@ def outcome(ground_station: str, path: Path, file_kind: str, vm) -> Outcome:
     for kind in holds:
         if kind not in loaded.kinds:
             continue
-        mission_type = {"mission": MISSION_TYPE_MISSION, **_TYPE_OF_KIND}[kind]
+        mission_type = {"mission": MISSION_TYPE_MISSION, **ITEM_KINDS}[kind]
         got, want = loaded.items(mission_type), vm.items(mission_type)
         if same_items(got, want, vm.vehicle_type, mission_type):
             same.append(kind)
@@ -114,11 +113,9 @@ def outcome(ground_station: str, path: Path, file_kind: str, vm) -> Outcome:
 def vehicle_files(directory: Path, vm) -> dict[str, Path]:
     """The files of one vehicle of a mission set, by file kind (fence/rally only where written)."""
     d = Path(directory)
-    files = {"plan": d / f"vehicle-{vm.vehicle_id}.plan", "waypoints": d / f"vehicle-{vm.vehicle_id}.waypoints"}
-    for key, kind in ITEM_FILES:
-        name = {MISSION_TYPE_FENCE: "fence", MISSION_TYPE_RALLY: "rally"}[kind]
-        if vm.items(kind):
-            files[name] = d / f"vehicle-{vm.vehicle_id}-{name}.waypoints"
+    plan, waypoints = set_files(vm.vehicle_id)
+    files = {"plan": d / plan, "waypoints": d / waypoints}
+    files.update({kind: d / item_file(vm.vehicle_id, kind) for kind, t in ITEM_KINDS.items() if vm.items(t)})
     return files
 
 

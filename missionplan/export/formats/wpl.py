@@ -30,13 +30,16 @@ from pathlib import Path
 
 from missionplan.core.errors import InputError
 from missionplan.core.fileio import atomic_write_text
-from sitl.mavlink.protocol import CMD_NAV_TAKEOFF, CMD_NAV_VTOL_TAKEOFF, MISSION_TYPE_MISSION, MissionItem, deg_to_int
+from sitl.mavlink.protocol import (CMD_NAV_TAKEOFF, CMD_NAV_VTOL_TAKEOFF, MISSION_TYPE_FENCE, MISSION_TYPE_MISSION,
+                                   MISSION_TYPE_RALLY, MissionItem, deg_to_int)
 from missionplan.export.mission import VehicleMission
 from missionplan.export.formats._frames import GLOBAL_FRAMES, from_file_frame, to_file_frame, wpl_degrees
 
 HEADER = "QGC WPL 110"
 TAKEOFF_COMMANDS = frozenset({CMD_NAV_TAKEOFF, CMD_NAV_VTOL_TAKEOFF})
 """The commands QGroundControl's text loader treats as take-offs (MavCmdInfoCommon.json: isTakeoffCommand)."""
+ITEM_KINDS = {"fence": MISSION_TYPE_FENCE, "rally": MISSION_TYPE_RALLY}
+"""The kinds of the fence and rally files (``vehicle-<id>-<kind>.waypoints``) and their MAV_MISSION_TYPE."""
 QGC_TAKEOFF_COPY = "#QGC<=5.0 take-off"
 """The seq column of the take-off copy (module doc): a ``#`` line for Mission Planner and MAVProxy."""
 
