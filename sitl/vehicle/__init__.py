@@ -59,7 +59,7 @@ Conventions other parts of missionplan rely on:
   that key are accepted (replays dropped), replies are signed.
 - **Parameters** (PARAM_REQUEST_LIST/READ, PARAM_SET answered with PARAM_VALUE),
   ArduPilot names and units: WPNAV_SPEED/RADIUS/ACCEL/JERK/SPEED_UP/SPEED_DN,
-  ANGLE_MAX, LAND_SPEED, RTL_ALT, FENCE_ENABLE, FS_GCS_ENABLE/FS_GCS_TIMEOUT
+  ANGLE_MAX, LAND_SPEED, RTL_ALT, FENCE_ENABLE, FENCE_TYPE, FS_GCS_ENABLE/FS_GCS_TIMEOUT
   (copter); AIRSPEED_CRUISE/MIN/MAX, ROLL_LIMIT_DEG, WP_RADIUS, WP_LOITER_RAD (plane).
 - **Copter model** (issue 10): jerk-limited S-curve legs, corner speed from a blend
   arc growing with WPNAV_RADIUS, speed-ups from DO_CHANGE_SPEED (mission item or

@@ -136,16 +136,20 @@ needs_sitl = [pytest.mark.ardupilot, pytest.mark.realtime,
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("_", [pytest.param(0, marks=needs_sitl, id="ardupilot")])
-def test_mavproxy_loads_into_arducopter_sitl_zero_differences(_, mission_set, tmp_path):
+@pytest.mark.parametrize("source", [pytest.param("fresh", marks=needs_sitl),
+                                    pytest.param("missions", marks=needs_sitl)])
+def test_mavproxy_loads_into_arducopter_sitl_zero_differences(source, mission_set, tmp_path):
+    """A fresh export and the 551-item mission of missions/paper-scenario-1 (ArduCopter SITL stores 650)."""
+    from conftest import MISSIONS
     from sitl.launch.ardupilot_sitl import ArduPilotSITL
-    vm = mission_set.vehicles[0]
+    ms = mission_set if source == "fresh" else load_mission_set(MISSIONS / "paper-scenario-1")
+    vm = ms.vehicles[0]
     home = (vm.home.x / 1e7, vm.home.y / 1e7, vm.home.z)
     with ArduPilotSITL(vehicles=[(vm.vehicle_id, *home, 0.0)], workdir=tmp_path / "sitl", speedup=5,
                        first_instance="auto") as sitl:
         sitl.wait_ready(timeout=180)
         url = sitl.connections[vm.vehicle_id]
-        run = mavproxy_load(url, mission_set.directory, vm, tmp_path / "mavproxy")
+        run = mavproxy_load(url, ms.directory, vm, tmp_path / "mavproxy")
         held = download_all(url, vm.vehicle_id)
     assert [d for k in KINDS for d in differences(vm, k, held[k])] == []
     # ArduCopter with the default parameters and no fence before the upload: "fence present" only
