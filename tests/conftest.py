@@ -21,7 +21,7 @@ if os.environ.get("CI"):
 REALTIME_MODULES = {
     "test_ardupilot_cmdline", "test_ardupilot_demo", "test_ardupilot_flight", "test_ardupilot_launch",
     "test_ardupilot_sim_cli", "test_demo", "test_faults_campaign", "test_fly_ardupilot", "test_fly_paper",
-    "test_fly_replan", "test_fly_small", "test_link_basic", "test_mission_mavsdk", "test_readme",
+    "test_fly_replan", "test_fly_small", "test_gcs_mavproxy", "test_link_basic", "test_mission_mavsdk", "test_readme",
     "test_relay_basic", "test_sim_cli", "test_sim_clients", "test_sim_commands",
     "test_sim_copter_calibration", "test_sim_flight", "test_sim_protocol", "test_sim_signing_fuzz",
     "test_sim_smoke", "test_transfer_cli", "test_transfer_load", "test_transfer_mavsdk", "test_transfer_sim",

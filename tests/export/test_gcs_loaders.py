@@ -21,7 +21,7 @@ from missionplan.core.scenario import load_scenario
 from missionplan.export.build import MissionOptions
 from missionplan.export.formats import items_wpl_text, plan_document, wpl_text
 from missionplan.export.missionset import export_mission_set, load_mission_set
-from sitl.mavlink.protocol import CMD_NAV_TAKEOFF, MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MISSION_TYPE_RALLY
+from sitl.mavlink.protocol import CMD_NAV_TAKEOFF, MISSION_TYPE_FENCE, MISSION_TYPE_RALLY
 
 pytest.importorskip("MAVProxy")
 
@@ -204,6 +204,5 @@ def test_a_home_line_in_a_fence_file_becomes_a_fence_item_in_mavproxy(exported, 
     assert outcome("MAVProxy", rally, "rally", vm).ok
     assert not outcome("MAVProxy", rally, "rally", replace(vm, rally=vm.fence[:1])).ok
     assert outcome("Mission Planner", rally, "rally", vm) == Outcome(same=("rally",))
-    assert gl.mission_planner_waypoints(items_wpl_text(vm.rally), MISSION_TYPE_RALLY).kinds == {"rally"}
-    assert gl.mission_planner_waypoints(wpl_text(vm), MISSION_TYPE_MISSION).kinds == {"mission"}
-    assert MISSION_TYPE_RALLY in gl.KINDS
+    # Mission Planner in Rally mode on a mission file: home dropped, the mission's items become "rally points"
+    assert len(gl.mission_planner_waypoints(wpl_text(vm), MISSION_TYPE_RALLY).rally) == len(vm.mission) - 1

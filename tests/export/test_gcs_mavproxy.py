@@ -131,7 +131,7 @@ def test_mavproxy_hears_fence_present_at_boot_not_breach(fence_enable, expected,
 
 # ------------------------------------------------------------ ArduCopter SITL
 
-needs_sitl = [pytest.mark.ardupilot, pytest.mark.realtime,
+needs_sitl = [pytest.mark.ardupilot,
               pytest.mark.skipif(not os.environ.get(locate.BINARY_ENV), reason=f"{locate.BINARY_ENV} not set")]
 
 
