@@ -154,3 +154,36 @@ def test_mavproxy_loads_into_arducopter_sitl_zero_differences(source, mission_se
     assert [d for k in KINDS for d in differences(vm, k, held[k])] == []
     # ArduCopter with the default parameters and no fence before the upload: "fence present" only
     assert fence_messages(run)[:1] == ["fence present"] and "fence breach" not in fence_messages(run)
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("_", [pytest.param(0, marks=needs_sitl, id="ardupilot")])
+def test_what_qgc_master_loads_from_the_waypoints_flies_the_second_take_off_at_once(_, mission_set, tmp_path):
+    """QGC master loads the take-off copy too (two take-offs); ArduCopter completes the second at once."""
+    from helpers import gcs_loaders as gl
+    from missionplan.export.formats import wpl_text
+    from sitl.gcs.command_client import CommandClient
+    from sitl.gcs.transfer import MissionClient
+    from sitl.launch.ardupilot_sitl import ArduPilotSITL
+    from sitl.mavlink.link import Link
+    vm = mission_set.vehicles[0]
+    items = gl.qgc_waypoints(wpl_text(vm), "master").mission[:8]  # home, take-off twice, speed, the first legs
+    assert [it.command for it in items[1:3]] == [22, 22]
+    home = (vm.home.x / 1e7, vm.home.y / 1e7, vm.home.z)
+    texts: list[tuple[float, str]] = []
+    with ArduPilotSITL(vehicles=[(1, *home, 0.0)], workdir=tmp_path / "sitl", speedup=5, first_instance="auto") as s:
+        s.wait_ready(timeout=180)
+        with Link(s.connections[1]) as link:
+            v = link.wait_vehicle(1, timeout=20)
+            MissionClient(v).upload(items, verify=True)
+            v.subscribe(lambda m: texts.append((time.monotonic(), m.text)), "STATUSTEXT")
+            cmd = CommandClient(v)
+            cmd.set_mode("GUIDED")
+            cmd.arm(until_s=60)
+            cmd.mission_start()
+            end = time.monotonic() + 120
+            while time.monotonic() < end and not any(t.startswith("Mission: 5") for _, t in texts):
+                time.sleep(0.1)
+    started = {t.split()[1]: at for at, t in texts if t.startswith("Mission: ")}
+    assert {"2", "3", "4", "5"} <= set(started), texts
+    assert started["3"] - started["2"] < 0.5  # wall s at 5x: the second take-off is done in the same pass
