@@ -35,8 +35,9 @@ def mission_sets() -> list[Path]:
 def block() -> str:
     sets = mission_sets()
     names = ", ".join(p.name for p in sets)
-    return (f"{BEGIN}\nWhat each ground station loads, the same as the mission set holds it (`python tools/gcs_table.py`"
-            f" over the {len(sets)} sets in `missions/`: {names}; \"-\": it has no way to open that file as that kind):"
+    return (f"{BEGIN}\nWhat each ground station loads, the same as the mission set holds it "
+            f"(`python tools/gcs_table.py` over the {len(sets)} sets in `missions/`: {names}; "
+            f"\"-\": it has no way to open that file as that kind):"
             f"\n\n{loader_table(sets, 'per vehicle')}\n{END}")
 
 

@@ -195,7 +195,8 @@ def _write_set(stage: Path, out: Path, plan: Plan, scenario: Scenario, builder: 
                 write_items_wpl(vm.items(mission_type), stage / files[f"{kind}_file"])
         meta = dict(vm.meta)
         vehicles.append({
-            "id": vm.vehicle_id, "plan_file": pf, "waypoints_file": wf, **files, "vehicle_type": vm.vehicle_type,
+            "id": vm.vehicle_id, "plan_file": pf, "waypoints_file": wf, **files,
+            "vehicle_type": vm.vehicle_type,
             "cruise_speed_m_s": vm.cruise_speed_m_s, "search_seq": list(vm.search_seq),
             "timeline_s": [None if t is None else round(t, 3) for t in vm.timeline_s],
             "arrival_s": meta.get("arrival_s"), "arrival_mission_s": meta.get("arrival_mission_s"),

@@ -71,7 +71,8 @@ def test_a_fresh_export_passes_the_loader_check(options, tmp_path):
 
 def test_readme_table_is_current():
     import importlib.util
-    spec = importlib.util.spec_from_file_location("gcs_table_tool", Path(__file__).parents[2] / "tools" / "gcs_table.py")
+    tool_path = Path(__file__).parents[2] / "tools" / "gcs_table.py"
+    spec = importlib.util.spec_from_file_location("gcs_table_tool", tool_path)
     tool = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tool)
     assert tool.main(["--check"]) == 0, "run python tools/gcs_table.py --write"

@@ -30,10 +30,11 @@ from sitl.mavlink.ardupilot_profile import stored_item
 from sitl.mavlink.protocol import MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MISSION_TYPE_NAMES, MISSION_TYPE_RALLY
 from sitl.vehicle import SimFleet, VehicleConfig
 
-pytestmark = pytest.mark.skipif(not mavproxy_run.available(), reason="MAVProxy not installed (pip install -e '.[test]')")
+pytestmark = pytest.mark.skipif(not mavproxy_run.available(),
+                                reason="MAVProxy not installed (pip install -e '.[test]')")
 
 KINDS = (MISSION_TYPE_MISSION, MISSION_TYPE_FENCE, MISSION_TYPE_RALLY)
-ACKS = tuple(f"TYPE_{MISSION_TYPE_NAMES[k].upper()}: ACCEPTED" for k in KINDS)  # "Got MISSION_ACK: TYPE_FENCE: ACCEPTED"
+ACKS = tuple(f"TYPE_{MISSION_TYPE_NAMES[k].upper()}: ACCEPTED" for k in KINDS)  # MAVProxy: "Got MISSION_ACK: ..."
 LOAD_TIMEOUT_S = 60.0
 
 

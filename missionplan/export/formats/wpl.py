@@ -121,10 +121,12 @@ def _parse(path: Path, n: int, line: str, mission_type: int, is_home: bool) -> t
     glob = frame in GLOBAL_FRAMES
     if glob and not (-90 <= x <= 90 and -180 <= y <= 180):
         raise InputError(path, where, f"lat/lon {x}, {y} out of range")
+    if mission_type == MISSION_TYPE_MISSION:
+        frame = from_file_frame(frame, is_home)
     return seq, MissionItem(
-        command=cmd, frame=from_file_frame(frame, is_home) if mission_type == MISSION_TYPE_MISSION else frame, param1=params[0], param2=params[1], param3=params[2],
-        param4=params[3], x=deg_to_int(x) if glob else int(round(x)), y=deg_to_int(y) if glob else int(round(y)),
-        z=z, autocontinue=auto, mission_type=mission_type)
+        command=cmd, frame=frame, param1=params[0], param2=params[1], param3=params[2], param4=params[3],
+        x=deg_to_int(x) if glob else int(round(x)), y=deg_to_int(y) if glob else int(round(y)), z=z,
+        autocontinue=auto, mission_type=mission_type)
 
 
 def read_wpl(path: str | Path, mission_type: int = MISSION_TYPE_MISSION) -> tuple[MissionItem, ...]:
@@ -132,8 +134,8 @@ def read_wpl(path: str | Path, mission_type: int = MISSION_TYPE_MISSION) -> tupl
 
     A mission (``mission_type`` MISSION) starts with home at seq 0, its frames
     map to the _INT frames (:mod:`._frames`); fence and rally files start at
-    seq 1 and keep their frames, as the items are built. ``#`` lines (the take-off copies) are skipped,
-    as Mission Planner and MAVProxy skip them.
+    seq 1 and keep their frames, as the items are built. ``#`` lines (the
+    take-off copies) are skipped, as Mission Planner and MAVProxy skip them.
     """
     path = Path(path)
     first = 0 if mission_type == MISSION_TYPE_MISSION else 1
