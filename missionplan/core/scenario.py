@@ -16,8 +16,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
 
 from missionplan.core.errors import ScenarioError
+from missionplan.core.shapes import NOFLY_SHAPES, SHAPES, Building, NoFlyZone
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -36,11 +38,19 @@ class Origin:
 
 @dataclass(frozen=True)
 class Area:
-    """The local grid: ``cells = (Lx, Ly)`` square cells of ``cell_size_m``."""
+    """The local grid: ``cells = (Lx, Ly)`` square cells of ``cell_size_m``.
+
+    Extensions for real searches: ``mask`` (Lx, Ly) bool, False outside the search area (p = 0,
+    never flown; None: every cell is in it) and ``boundary``, the area's outer rings as
+    ``(lon, lat)`` tuples (WGS84, open), which the inclusion fence follows.
+    """
 
     origin: Origin
     cell_size_m: float
     cells: tuple[int, int]
+    mask: np.ndarray | None = field(default=None, repr=False, compare=False, hash=False)
+    boundary: tuple[tuple[tuple[float, float], ...], ...] | None = None
+    mask_path: Path | None = field(default=None, compare=False)
 
     @property
     def extent_m(self) -> tuple[float, float]:
@@ -76,77 +86,19 @@ class Flight:
 
 
 @dataclass(frozen=True)
-class Building:
-    """A cylinder (``radius_m``) or a cuboid (``size_m``, ``yaw_deg``) footprint with a height."""
-
-    shape: str
-    center_m: tuple[float, float]
-    height_m: float
-    radius_m: float | None = None
-    size_m: tuple[float, float] | None = None
-    yaw_deg: float = 0.0
-
-    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Whether points (metres, any shape) lie inside the footprint (boundary counts)."""
-        dx = np.asarray(x, dtype=float) - self.center_m[0]
-        dy = np.asarray(y, dtype=float) - self.center_m[1]
-        if self.shape == "cylinder":
-            return dx * dx + dy * dy <= self.radius_m * self.radius_m
-        yaw = math.radians(self.yaw_deg)
-        u = dx * math.cos(yaw) + dy * math.sin(yaw)
-        v = -dx * math.sin(yaw) + dy * math.cos(yaw)
-        return (np.abs(u) <= self.size_m[0] / 2) & (np.abs(v) <= self.size_m[1] / 2)
-
-    def segment_hits(self, x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray) -> np.ndarray:
-        """Whether the straight segments (x0, y0)-(x1, y1) (metres, broadcast) meet the footprint (exact)."""
-        ax = np.asarray(x0, dtype=float) - self.center_m[0]
-        ay = np.asarray(y0, dtype=float) - self.center_m[1]
-        dx = np.asarray(x1, dtype=float) - self.center_m[0] - ax
-        dy = np.asarray(y1, dtype=float) - self.center_m[1] - ay
-        if self.shape == "cylinder":
-            # closest point of the segment to the centre
-            len2 = dx * dx + dy * dy
-            with np.errstate(invalid="ignore", divide="ignore"):
-                s = np.clip(np.where(len2 > 0, -(ax * dx + ay * dy) / len2, 0.0), 0.0, 1.0)
-            px, py = ax + s * dx, ay + s * dy
-            return px * px + py * py <= self.radius_m * self.radius_m
-        yaw = math.radians(self.yaw_deg)
-        cos, sin = math.cos(yaw), math.sin(yaw)
-        lo, hi = np.zeros(np.broadcast(ax, dx).shape), np.ones(np.broadcast(ax, dx).shape)
-        hit = np.ones(lo.shape, dtype=bool)
-        for p0, d, half in ((ax * cos + ay * sin, dx * cos + dy * sin, self.size_m[0] / 2),
-                            (-ax * sin + ay * cos, -dx * sin + dy * cos, self.size_m[1] / 2)):
-            # slab test (Liang-Barsky): parameters where the segment is inside |coord| <= half
-            flat = np.abs(d) < 1e-12
-            with np.errstate(invalid="ignore", divide="ignore"):
-                t1 = np.where(flat, -np.inf, (-half - p0) / np.where(flat, 1.0, d))
-                t2 = np.where(flat, np.inf, (half - p0) / np.where(flat, 1.0, d))
-            hit &= ~(flat & (np.abs(p0) > half))
-            lo = np.maximum(lo, np.minimum(t1, t2))
-            hi = np.minimum(hi, np.maximum(t1, t2))
-        return hit & (lo <= hi)
-
-    def polygon_m(self, segments: int = 36) -> np.ndarray:
-        """Footprint outline in metres, ``(n, 2)``, counter-clockwise, not closed."""
-        cx, cy = self.center_m
-        if self.shape == "cylinder":
-            ang = np.linspace(0.0, 2 * math.pi, segments, endpoint=False)
-            return np.column_stack([cx + self.radius_m * np.cos(ang), cy + self.radius_m * np.sin(ang)])
-        hx, hy = self.size_m[0] / 2, self.size_m[1] / 2
-        local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
-        yaw = math.radians(self.yaw_deg)
-        rot = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
-        return local @ rot.T + np.array([cx, cy])
-
-
-@dataclass(frozen=True)
 class VehicleSpec:
-    """One UAV: MAVLink system id, start, optional end and start heading."""
+    """One UAV: MAVLink system id, start, optional end and start heading.
+
+    missionplan's extension: ``launch`` and ``land``, (lat, lon) WGS84 of where the vehicle takes
+    off and lands when that is not its start and end cell (e.g. a road outside the area).
+    """
 
     id: int
     start_m: tuple[float, float]
     end_m: tuple[float, float] | None = None
     start_heading_deg: float | None = None
+    launch: tuple[float, float] | None = None
+    land: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -178,6 +130,7 @@ class Scenario:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     path: Path | None = field(default=None, compare=False)
     map_path: Path | None = field(default=None, compare=False)
+    nofly: tuple[NoFlyZone, ...] = ()
 
     @property
     def step_s(self) -> float:
@@ -187,6 +140,21 @@ class Scenario:
     def tall(self, b: Building) -> bool:
         """A building at least as tall as H is a no-fly zone (X^R); lower ones are X^D."""
         return b.height_m >= self.flight.altitude_m
+
+    def blocking_nofly(self) -> tuple[NoFlyZone, ...]:
+        """The ``[[nofly]]`` zones closed at the flight altitude (their cells join X^R)."""
+        return tuple(z for z in self.nofly if z.blocks(self.flight.altitude_m))
+
+    def blocked_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Whether points (metres) lie inside a tall building or a blocking no-fly zone."""
+        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        bad = np.zeros(np.broadcast(x, y).shape, dtype=bool)
+        for b in self.buildings:
+            if self.tall(b):
+                bad |= b.contains(x, y)
+        for z in self.blocking_nofly():
+            bad |= z.contains(x, y)
+        return bad
 
     def with_steps(self, steps: int) -> "Scenario":
         """The same scenario with another horizon T."""
@@ -292,7 +260,7 @@ class _Reader:
         return tuple(out)
 
 
-def _load_map(path: Path, rd: _Reader, cells: tuple[int, int]) -> tuple[np.ndarray, Path]:
+def _load_map(path: Path, rd: _Reader, area: Area) -> tuple[np.ndarray, Path]:
     rel = rd.string("map")
     map_path = (path.parent / rel) if path is not None else Path(rel)
     if not map_path.is_file():
@@ -304,11 +272,15 @@ def _load_map(path: Path, rd: _Reader, cells: tuple[int, int]) -> tuple[np.ndarr
             arr = np.loadtxt(map_path, delimiter="," if map_path.suffix == ".csv" else None)
     except Exception as exc:  # numpy raises many kinds on corrupt files
         raise rd.fail("map", f"cannot read {map_path.name}: {exc}") from None
-    return _check_map(arr, map_path.name, rd, cells), map_path
+    return _check_map(arr, map_path.name, rd, area), map_path
 
 
-def _check_map(arr: np.ndarray, label: str, rd: _Reader, cells: tuple[int, int]) -> np.ndarray:
-    """Validate a target map array (spec: [target]) and normalise it to sum 1 (Eq. 1)."""
+def _check_map(arr: np.ndarray, label: str, rd: _Reader, area: Area) -> np.ndarray:
+    """Validate a target map array (spec: [target]) and normalise it to sum 1 (Eq. 1).
+
+    With an ``[area] mask`` the cells outside the area get p = 0 before normalising.
+    """
+    cells = area.cells
     if not np.issubdtype(arr.dtype, np.number) or np.issubdtype(arr.dtype, np.complexfloating):
         raise rd.fail("map", f"{label}: must hold real numbers, got dtype {arr.dtype}")
     arr = np.asarray(arr, dtype=float)
@@ -318,25 +290,66 @@ def _check_map(arr: np.ndarray, label: str, rd: _Reader, cells: tuple[int, int])
         raise rd.fail("map", f"{label}: {int(np.sum(~np.isfinite(arr)))} non-finite values (NaN/inf)")
     if np.any(arr < 0):
         raise rd.fail("map", f"{label}: {int(np.sum(arr < 0))} negative values")
+    if area.mask is not None:
+        arr = np.where(area.mask, arr, 0.0)
     total = float(arr.sum())
     if total <= 0:
-        raise rd.fail("map", f"{label}: all zero (no target probability)")
+        where = " inside [area] mask" if area.mask is not None else ""
+        raise rd.fail("map", f"{label}: all zero{where} (no target probability)")
     target = arr / total
     target.setflags(write=False)
     return target
 
 
+def _vertices(rd: _Reader, key: str) -> tuple[tuple[float, float], ...]:
+    """An open ring of at least 3 ``[x, y]`` metres pairs, not self-crossing, returned counter-clockwise."""
+    raw = rd.table.get(key)
+    if not isinstance(raw, list) or len(raw) < 3:
+        raise rd.fail(key, f"must be a list of at least 3 [x, y] pairs, got {raw!r:.60}")
+    pts = [_Reader(rd.path, {f"{key}[{i}]": v}, rd.prefix).pair(f"{key}[{i}]") for i, v in enumerate(raw)]
+    if pts[0] == pts[-1]:
+        pts = pts[:-1]
+    poly = shapely.Polygon(pts)
+    if len(pts) < 3 or not poly.is_valid or poly.area <= 0:
+        reason = shapely.is_valid_reason(poly) if len(pts) >= 3 else "fewer than 3 distinct vertices"
+        raise rd.fail(key, f"not a simple polygon ({reason})")
+    if not poly.exterior.is_ccw:
+        pts = pts[::-1]
+    return tuple(pts)
+
+
 def _building(rd: _Reader) -> Building:
-    rd.check_typos({"shape", "center_m", "height_m", "radius_m", "size_m", "yaw_deg"})
+    rd.check_typos({"shape", "center_m", "height_m", "radius_m", "size_m", "yaw_deg", "vertices_m"})
     shape = rd.string("shape")
-    centre = rd.pair("center_m")
+    if shape not in SHAPES:
+        raise rd.fail("shape", f"must be 'cylinder', 'cuboid' or 'polygon', got {shape!r}")
     height = rd.num("height_m", lo=0.0)
+    if shape == "polygon":
+        verts = _vertices(rd, "vertices_m")
+        c = shapely.centroid(shapely.Polygon(verts))
+        return Building(shape, (float(c.x), float(c.y)), height, vertices_m=verts)
+    centre = rd.pair("center_m")
     if shape == "cylinder":
         return Building(shape, centre, height, radius_m=rd.num("radius_m", lo=0.0, lo_open=True))
-    if shape == "cuboid":
-        size = rd.pair("size_m", lo=0.0, lo_open=True)
-        return Building(shape, centre, height, size_m=size, yaw_deg=rd.num("yaw_deg", 0.0))
-    raise rd.fail("shape", f"must be 'cylinder' or 'cuboid', got {shape!r}")
+    size = rd.pair("size_m", lo=0.0, lo_open=True)
+    return Building(shape, centre, height, size_m=size, yaw_deg=rd.num("yaw_deg", 0.0))
+
+
+def _nofly_zone(rd: _Reader) -> NoFlyZone:
+    """One ``[[nofly]]`` table (extension): ``vertices_m`` or ``center_m`` + ``radius_m``, floor and ceiling."""
+    rd.check_typos({"vertices_m", "center_m", "radius_m", "floor_m", "ceiling_m", "name"})
+    floor = rd.num("floor_m", 0.0, lo=0.0)
+    ceiling = rd.num("ceiling_m", None, lo=0.0)
+    if ceiling is not None and ceiling <= floor:
+        raise rd.fail("ceiling_m", f"must be above floor_m ({floor:g}), got {ceiling:g}")
+    name = rd.string("name", "")
+    if rd.has("vertices_m"):
+        return NoFlyZone(NOFLY_SHAPES[0], vertices_m=_vertices(rd, "vertices_m"), floor_m=floor, ceiling_m=ceiling,
+                         name=name)
+    if not rd.has("center_m"):
+        raise rd.fail(None, "needs vertices_m, or center_m and radius_m")
+    return NoFlyZone(NOFLY_SHAPES[1], center_m=rd.pair("center_m"), radius_m=rd.num("radius_m", lo=0.0, lo_open=True),
+                     floor_m=floor, ceiling_m=ceiling, name=name)
 
 
 def _in_area(rd: _Reader, key: str, point: tuple[float, float], area: Area) -> None:
@@ -357,15 +370,18 @@ def parse_scenario(data: dict, path: str | Path | None = None, base_dir: str | P
     if base_dir is not None and path is None:
         path = Path(base_dir) / "<scenario>"
     root = _Reader(path, data)
-    root.check_typos({"name", "seed", "area", "target", "sensor", "flight", "buildings", "vehicles", "planner"})
+    root.check_typos({"name", "seed", "area", "target", "sensor", "flight", "buildings", "vehicles", "planner",
+                      "nofly"})
+    if root.has("terrain"):
+        raise root.fail("terrain", "terrain (a DEM under the flight) is not supported by this version of missionplan")
     name = root.string("name", path.stem if path is not None else "scenario")
     seed = root.num("seed", 0, integer=True, lo=0)
     area = _area(root.sub("area"))
     t = root.sub("target")
     if target is None:
-        target, map_path = _load_map(path, t, area.cells)
+        target, map_path = _load_map(path, t, area)
     else:
-        target, map_path = _check_map(np.asarray(target), "target", t, area.cells), None
+        target, map_path = _check_map(np.asarray(target), "target", t, area), None
     s = root.sub("sensor")
     s.check_typos({"detection_probability", "fov_radius_m"})
     sensor = Sensor(s.num("detection_probability", lo=0.0, hi=1.0, lo_open=True), s.num("fov_radius_m", lo=0.0, lo_open=True))
@@ -376,34 +392,92 @@ def parse_scenario(data: dict, path: str | Path | None = None, base_dir: str | P
     buildings = _buildings(data, path)
     vehicles = _vehicles(data, path, area)
     planner = _planner(root.sub("planner", required=False))
-    scen = Scenario(name, seed, area, target, sensor, flight, buildings, vehicles, planner, path, map_path)
+    nofly = _tables(data, path, "nofly", _nofly_zone)
+    scen = Scenario(name, seed, area, target, sensor, flight, buildings, vehicles, planner, path, map_path, nofly)
     _check_vehicle_cells(scen, path)
     return scen
 
 
 def _area(a: _Reader) -> Area:
     """The ``[area]`` table (spec: area; Eq. 1's grid)."""
-    a.check_typos({"origin", "cell_size_m", "cells"})
+    a.check_typos({"origin", "cell_size_m", "cells", "mask", "boundary"})
     o = a.sub("origin")
     origin = Origin(o.num("lat", lo=-90, hi=90), o.num("lon", lo=-180, hi=180), o.num("alt_amsl_m", 0.0))
     cell = a.num("cell_size_m", lo=0.0, lo_open=True)
     cells = a.pair("cells", lo=1, integer=True)
     if cells[0] * cells[1] > 4_000_000:
         raise a.fail("cells", f"{cells[0]}x{cells[1]} is too large (at most 4,000,000 cells)")
-    return Area(origin, cell, cells)
+    mask, mask_path = _mask(a, cells)
+    boundary = _boundary(a)
+    if boundary is not None and mask is None:
+        raise a.fail("boundary", "needs [area] mask too (the cells inside the boundary; missionplan import writes both)")
+    return Area(origin, cell, cells, mask, boundary, mask_path)
+
+
+def _mask(a: _Reader, cells: tuple[int, int]) -> tuple[np.ndarray | None, Path | None]:
+    """``[area] mask`` (extension): a .npy bool array (Lx, Ly), False outside the search area."""
+    if not a.has("mask"):
+        return None, None
+    rel = a.string("mask")
+    mask_path = (a.path.parent / rel) if a.path is not None else Path(rel)
+    if not mask_path.is_file():
+        raise a.fail("mask", f"file not found: {mask_path}")
+    try:
+        arr = np.load(mask_path, allow_pickle=False)
+    except Exception as exc:  # numpy raises many kinds on corrupt files
+        raise a.fail("mask", f"cannot read {mask_path.name}: {exc}") from None
+    if arr.dtype != bool:
+        raise a.fail("mask", f"{mask_path.name}: must be a bool array, got dtype {arr.dtype}")
+    if arr.shape != tuple(cells):
+        raise a.fail("mask", f"{mask_path.name}: shape {arr.shape} does not match area.cells {list(cells)}")
+    if not arr.any():
+        raise a.fail("mask", f"{mask_path.name}: no cell is inside the area")
+    arr = arr.copy()
+    arr.setflags(write=False)
+    return arr, mask_path
+
+
+def _boundary(a: _Reader) -> tuple[tuple[tuple[float, float], ...], ...] | None:
+    """``[area] boundary`` (extension): outer rings of ``[lon, lat]`` pairs, each a simple polygon."""
+    raw = a.table.get("boundary")
+    if raw is None:
+        return None
+    if not isinstance(raw, list) or not raw:
+        raise a.fail("boundary", "must be a list of rings, each a list of [lon, lat] pairs")
+    rings = []
+    for k, ring in enumerate(raw):
+        key = f"boundary[{k}]"
+        if not isinstance(ring, list) or len(ring) < 3:
+            raise a.fail(key, "must be a list of at least 3 [lon, lat] pairs")
+        pts = []
+        for i, v in enumerate(ring):
+            lon, lat = _Reader(a.path, {f"{key}[{i}]": v}, a.prefix).pair(f"{key}[{i}]")
+            if not (-180.0 <= lon <= 180.0 and -90.0 <= lat <= 90.0):
+                raise a.fail(f"{key}[{i}]", f"[{lon:g}, {lat:g}] is not a [lon, lat] pair in degrees")
+            pts.append((lon, lat))
+        poly = shapely.Polygon(pts)
+        if not poly.is_valid or poly.area <= 0:
+            raise a.fail(key, f"not a simple polygon ({shapely.is_valid_reason(poly)})")
+        rings.append(tuple(pts))
+    return tuple(rings)
+
+
+def _tables(data: dict, path: Path | None, key: str, read) -> tuple:
+    """An optional array of tables ``[[key]]``, each read by ``read(_Reader)``."""
+    raw = data.get(key, [])
+    if not isinstance(raw, list):
+        raise ScenarioError(path, key, f"must be an array of tables ([[{key}]])")
+    out = []
+    for i, b in enumerate(raw):
+        if not isinstance(b, dict):
+            raise ScenarioError(path, f"{key}[{i}]", "must be a table")
+        out.append(read(_Reader(path, b, f"{key}[{i}]")))
+    return tuple(out)
 
 
 def _buildings(data: dict, path: Path | None) -> tuple[Building, ...]:
     """The ``[[buildings]]`` tables (none: an open field)."""
-    raw = data.get("buildings", [])
-    if not isinstance(raw, list):
-        raise ScenarioError(path, "buildings", "must be an array of tables ([[buildings]])")
-    out = []
-    for i, b in enumerate(raw):
-        if not isinstance(b, dict):
-            raise ScenarioError(path, f"buildings[{i}]", "must be a table")
-        out.append(_building(_Reader(path, b, f"buildings[{i}]")))
-    return tuple(out)
+    return _tables(data, path, "buildings", _building)
 
 
 def _vehicles(data: dict, path: Path | None, area: Area) -> tuple[VehicleSpec, ...]:
@@ -417,7 +491,7 @@ def _vehicles(data: dict, path: Path | None, area: Area) -> tuple[VehicleSpec, .
         if not isinstance(v, dict):
             raise ScenarioError(path, f"vehicles[{i}]", "must be a table")
         vr = _Reader(path, v, f"vehicles[{i}]")
-        vr.check_typos({"id", "start_m", "end_m", "start_heading_deg"})
+        vr.check_typos({"id", "start_m", "end_m", "start_heading_deg", "launch", "land"})
         vid = vr.num("id", lo=1, hi=255, integer=True)
         if vid in seen:
             raise vr.fail("id", f"duplicate id {vid} (also vehicles[{seen[vid]}])")
@@ -427,8 +501,18 @@ def _vehicles(data: dict, path: Path | None, area: Area) -> tuple[VehicleSpec, .
         end = vr.pair("end_m", None)
         if end is not None:
             _in_area(vr, "end_m", end, area)
-        out.append(VehicleSpec(vid, start, end, vr.num("start_heading_deg", None)))
+        out.append(VehicleSpec(vid, start, end, vr.num("start_heading_deg", None), _lat_lon(vr, "launch"),
+                               _lat_lon(vr, "land")))
     return tuple(out)
+
+
+def _lat_lon(rd: _Reader, key: str) -> tuple[float, float] | None:
+    """An optional ``{lat, lon}`` table (WGS84 degrees)."""
+    if not rd.has(key):
+        return None
+    t = rd.sub(key)
+    t.check_typos({"lat", "lon"})
+    return t.num("lat", lo=-90, hi=90), t.num("lon", lo=-180, hi=180)
 
 
 def _planner(p: _Reader) -> PlannerConfig:
@@ -461,6 +545,13 @@ def _check_vehicle_cells(scen: Scenario, path: Path | None) -> None:
                     raise ScenarioError(path, f"vehicles[{i}].{key}",
                                         f"inside no-fly zone (buildings[{j}], {b.height_m:g} m >= altitude "
                                         f"{scen.flight.altitude_m:g} m), cell {list(cell)}")
+            for j, z in enumerate(scen.nofly):
+                if z.blocks(scen.flight.altitude_m) and bool(z.contains(cx, cy)):
+                    raise ScenarioError(path, f"vehicles[{i}].{key}", f"inside no-fly zone nofly[{j}]"
+                                        + (f" ({z.name})" if z.name else "") + f", cell {list(cell)}")
+            if area.mask is not None and not area.mask[cell]:
+                raise ScenarioError(path, f"vehicles[{i}].{key}", f"cell {list(cell)} is outside the search area "
+                                                                  "([area] mask)")
         cell = area.cell_of(v.start_m)
         if cell in starts:
             raise ScenarioError(path, f"vehicles[{i}].start_m",

@@ -35,9 +35,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import shapely
+from scipy import ndimage
+
 from missionplan.core.errors import ScenarioError
 from missionplan.core.plan import HEADINGS_DEG, MOVES
-from missionplan.core.scenario import Scenario
+from missionplan.core.scenario import Building, Scenario
+from missionplan.world.geometry import PolygonFootprints, area_polygon_m
 
 VISIBILITY_SAMPLES_PER_CELL = 4
 """Points sampled along a line of sight per cell length (visibility test of Eq. 3)."""
@@ -80,9 +84,10 @@ class Grid:
 
     def __post_init__(self) -> None:
         if self.move_ok is None:
-            object.__setattr__(self, "move_ok", move_mask(self.nofly, self.cell_size_m,
-                                                          self.scenario.buildings if self.scenario else (),
-                                                          self.altitude_m))
+            sc = self.scenario
+            object.__setattr__(self, "move_ok", move_mask(self.nofly, self.cell_size_m, sc.buildings if sc else (),
+                                                          self.altitude_m, sc.blocking_nofly() if sc else (),
+                                                          area_polygon_m(sc.area) if sc else None))
         self.move_ok.setflags(write=False)
         bits = np.zeros(self.shape, dtype=np.uint8)
         for h in range(8):
@@ -156,13 +161,24 @@ class Grid:
         nofly = np.zeros((lx, ly), dtype=bool)
         low = np.zeros((lx, ly), dtype=bool)
         for b in scenario.buildings:
+            if b.shape == "polygon":
+                continue
             inside = b.contains(cx, cy)
             if scenario.tall(b):
                 nofly |= inside
             else:
                 low |= inside
+        polygons = [b for b in scenario.buildings if b.shape == "polygon"]
+        if polygons:
+            tall_p, low_p = PolygonFootprints(polygons, cs, (lx, ly)).occupancy(cx, cy, H)
+            nofly |= tall_p
+            low |= low_p
         low &= ~nofly
-        detect = np.where(nofly | low, 0.0, gs)
+        outside = np.zeros((lx, ly), dtype=bool) if scenario.area.mask is None else ~scenario.area.mask
+        detect = np.where(nofly | low | outside, 0.0, gs)
+        for z in scenario.blocking_nofly():  # airspace: not flown, but its ground can be seen from outside
+            nofly |= z.contains(cx, cy)
+        nofly |= outside
         prob = np.asarray(scenario.target, dtype=float)
 
         offsets = footprint_offsets(scenario.sensor.fov_radius_m, cs)
@@ -185,8 +201,10 @@ class Grid:
         return cls((lx, ly), cs, H, gs, prob, detect, nofly, low, offsets, fps, tuple(vehicles), scenario)
 
 
-def move_mask(nofly: np.ndarray, cell_size_m: float, buildings=(), altitude_m: float = math.inf) -> np.ndarray:
-    """(8, Lx, Ly) admissible moves: in the grid, onto a free cell, clear of every tall building (exact test)."""
+def move_mask(nofly: np.ndarray, cell_size_m: float, buildings=(), altitude_m: float = math.inf, zones=(),
+              area_polygon=None) -> np.ndarray:
+    """(8, Lx, Ly) admissible moves: in the grid, onto a free cell, clear of every tall building and
+    blocking no-fly zone (exact tests), and, with an area polygon (local metres), inside it all along."""
     lx, ly = nofly.shape
     ix, iy = np.meshgrid(np.arange(lx), np.arange(ly), indexing="ij")
     ok = np.zeros((8, lx, ly), dtype=bool)
@@ -194,13 +212,21 @@ def move_mask(nofly: np.ndarray, cell_size_m: float, buildings=(), altitude_m: f
     x0, y0 = (ix + 0.5) * cell_size_m, (iy + 0.5) * cell_size_m
     # only moves starting within reach of a building can meet it: test those cells (same result)
     boxes = []
-    for b in tall:
-        r = (b.radius_m if b.shape == "cylinder" else 0.5 * math.hypot(*b.size_m)) + 1.5 * cell_size_m
-        bx = (max(0, int(math.floor((b.center_m[0] - r) / cell_size_m))),
-              min(lx, int(math.ceil((b.center_m[0] + r) / cell_size_m)) + 1))
-        by = (max(0, int(math.floor((b.center_m[1] - r) / cell_size_m))),
-              min(ly, int(math.ceil((b.center_m[1] + r) / cell_size_m)) + 1))
+    for b in [b for b in tall if b.shape != "polygon"] + list(zones):
+        if isinstance(b, Building):
+            r = (b.radius_m if b.shape == "cylinder" else 0.5 * math.hypot(*b.size_m)) + 1.5 * cell_size_m
+            xa, xb, ya, yb = b.center_m[0] - r, b.center_m[0] + r, b.center_m[1] - r, b.center_m[1] + r
+        else:
+            r = 1.5 * cell_size_m
+            xa, ya, xb, yb = b.bounds_m
+            xa, xb, ya, yb = xa - r, xb + r, ya - r, yb + r
+        bx = (max(0, int(math.floor(xa / cell_size_m))), min(lx, int(math.ceil(xb / cell_size_m)) + 1))
+        by = (max(0, int(math.floor(ya / cell_size_m))), min(ly, int(math.ceil(yb / cell_size_m)) + 1))
         boxes.append((b, slice(*bx), slice(*by)))
+    polygons = [b for b in tall if b.shape == "polygon"]
+    index = PolygonFootprints(polygons, cell_size_m, (lx, ly)) if polygons else None
+    near = ndimage.binary_dilation(index.near_, iterations=2) if index else None
+    edge = _near_edge(area_polygon, x0, y0, cell_size_m) if area_polygon is not None else None
     for h, (dx, dy) in enumerate(MOVES):
         x2, y2 = ix + dx, iy + dy
         inside = (x2 >= 0) & (x2 < lx) & (y2 >= 0) & (y2 < ly)
@@ -210,8 +236,29 @@ def move_mask(nofly: np.ndarray, cell_size_m: float, buildings=(), altitude_m: f
                 continue
             a0, b0 = x0[sx, sy], y0[sx, sy]
             m[sx, sy] &= ~b.segment_hits(a0, b0, a0 + dx * cell_size_m, b0 + dy * cell_size_m)
+        for region, test in ((near, lambda *seg: index.segments_hit(*seg, np.arange(len(polygons)))),
+                             (edge, lambda *seg: ~_inside_all_along(area_polygon, *seg))):
+            if region is None:
+                continue
+            sel = region & m
+            a0, b0 = x0[sel], y0[sel]
+            m[sel] &= ~test(a0, b0, a0 + dx * cell_size_m, b0 + dy * cell_size_m)
         ok[h] = m
     return ok
+
+
+def _near_edge(area_polygon, x0: np.ndarray, y0: np.ndarray, cell_size_m: float) -> np.ndarray:
+    """Cells whose centre lies within 1.5 cells of the area's edge (only their moves can leave the area)."""
+    d = shapely.distance(area_polygon.boundary, shapely.points(x0.ravel(), y0.ravel())).reshape(x0.shape)
+    return d <= 1.5 * cell_size_m
+
+
+def _inside_all_along(area_polygon, x0, y0, x1, y1) -> np.ndarray:
+    """Whether each straight segment lies inside the area polygon all along (boundary counts)."""
+    if np.size(x0) == 0:
+        return np.zeros(0, dtype=bool)
+    coords = np.stack([np.stack([x0, y0], -1), np.stack([x1, y1], -1)], -2)
+    return shapely.covers(area_polygon, shapely.linestrings(coords))
 
 
 def first_headings(start_heading_deg: float | None) -> tuple[int, ...]:
@@ -247,6 +294,9 @@ def _footprints(scenario: Scenario, offsets: np.ndarray, detect: np.ndarray) -> 
     ok &= detect[tx, ty] > 0
     flat = np.where(ok, tx * ly + ty, n)
     if len(offsets) > 1 and scenario.buildings:
+        others = [b for b in scenario.buildings if b.shape != "polygon"]
+        poly = [b for b in scenario.buildings if b.shape == "polygon"]
+        polygons = PolygonFootprints(poly, cs, (lx, ly)) if poly else None
         vis = np.ones(flat.shape, dtype=bool)
         for f in range(1, len(offsets)):
             dist_cells = float(np.hypot(*offsets[f]))
@@ -261,8 +311,10 @@ def _footprints(scenario: Scenario, offsets: np.ndarray, detect: np.ndarray) -> 
             y = y0[:, None] + s[None, :] * offsets[f, 1] * cs
             z = H * (1.0 - s)[None, :]
             blocked = np.zeros(rows.size, dtype=bool)
-            for b in scenario.buildings:
+            for b in others:
                 blocked |= (b.contains(x, y) & (z < b.height_m)).any(axis=1)
+            if polygons is not None:
+                blocked |= polygons.occluded(x, y, np.broadcast_to(z, x.shape)).any(axis=1)
             vis[rows, f] = ~blocked
         flat = np.where(vis, flat, n)
     return flat.astype(np.int64)
