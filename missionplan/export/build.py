@@ -25,12 +25,12 @@ start (negative before it; None where not predicted).
 from __future__ import annotations
 
 import math
-import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
 
 from missionplan.core.errors import InputError
 from missionplan.core.plan import Plan, VehiclePath
@@ -39,12 +39,17 @@ from missionplan.export import fence as fence_mod
 from missionplan.export import timing as tm
 from missionplan.world.geodesy import LocalFrame
 from missionplan.world.separation import MIN_SEPARATION_CELLS
-from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_DELAY, CMD_NAV_LAND, CMD_NAV_LOITER_TIME, CMD_NAV_LOITER_UNLIM, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION, MAV_TYPE_FIXED_WING, MAV_TYPE_QUADROTOR, MissionItem
+from sitl.mavlink.protocol import CMD_DO_CHANGE_SPEED, CMD_NAV_DELAY, CMD_NAV_LAND, CMD_NAV_LOITER_TIME, CMD_NAV_LOITER_UNLIM, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION, MissionItem
 from missionplan.export.mission import VehicleMission
+from missionplan.export.fence_fit import fit_fence
+from missionplan.export.options import (DEFAULT_MAX_ITEMS, FINISHES, VEHICLE_MODELS, VEHICLE_TYPES, MissionOptions,
+                                        VehicleModel, landing_s, parse_start_at, pre_search_s, recommended_nav_params)
 
-FINISHES = ("land", "loiter", "rtl")
-VEHICLE_TYPES = ("copter", "plane")
-DEFAULT_MAX_ITEMS = 700
+__all__ = ["DEFAULT_MAX_ITEMS", "FINISHES", "VEHICLE_MODELS", "VEHICLE_TYPES", "MissionBuildError", "MissionBuilder",
+           "MissionOptions", "VehicleModel", "build_missions", "parse_start_at"]
+
+LAND_AT_END_CELL_M = 1.0
+"""A landing point this close to the end cell's centre is the end cell (no transit leg to it)."""
 SPEED_CHANGE_TOLERANCE_M_S = 0.005
 """Leg speeds closer than this share one DO_CHANGE_SPEED."""
 FENCE_ALT_MARGIN_M = 30.0
@@ -60,164 +65,6 @@ class MissionBuildError(InputError):
 
 
 @dataclass(frozen=True)
-class VehicleModel:
-    """What the conversion assumes of a vehicle type (ArduPilot defaults, see docs/ardupilot.md).
-
-    ``max_tilt_deg`` bounds the lean (copter, ANGLE_MAX) or bank (plane,
-    ROLL_LIMIT_DEG) a turn may need; ``corner_model`` predicts the time lost
-    per leg with the recommended navigation parameters (copter: fitted to
-    ArduCopter SITL with WPNAV_RADIUS 10 m, WPNAV_ACCEL 5 m/s^2, WPNAV_JERK 5,
-    :data:`missionplan.export.timing.ARDUCOPTER_TUNED`; plane: none known).
-    """
-
-    name: str
-    mav_type: int
-    max_speed_m_s: float
-    min_speed_m_s: float
-    climb_rate_m_s: float
-    descent_rate_m_s: float
-    accel_m_s2: float
-    max_tilt_deg: float
-    speed_type: int  # DO_CHANGE_SPEED param1: 0 airspeed, 1 ground speed
-    takeoff_pitch_deg: float
-    corner_model: tm.CornerModel = tm.NO_CORNER_LOSS
-
-
-VEHICLE_MODELS: dict[str, VehicleModel] = {
-    "copter": VehicleModel("copter", MAV_TYPE_QUADROTOR, max_speed_m_s=15.0, min_speed_m_s=0.0, climb_rate_m_s=2.5,
-                           descent_rate_m_s=1.5, accel_m_s2=2.5, max_tilt_deg=45.0, speed_type=1,
-                           takeoff_pitch_deg=0.0, corner_model=tm.ARDUCOPTER_TUNED),
-    "plane": VehicleModel("plane", MAV_TYPE_FIXED_WING, max_speed_m_s=22.0, min_speed_m_s=10.0, climb_rate_m_s=4.0,
-                          descent_rate_m_s=2.0, accel_m_s2=1.5, max_tilt_deg=45.0, speed_type=0,
-                          takeoff_pitch_deg=15.0),
-}
-
-_HMS = re.compile(r"^([01]\d|2[0-3]):([0-5]\d):([0-5]\d)$")
-
-
-def parse_start_at(text: str | None) -> tuple[int, int, int] | None:
-    """``HH:MM:SS`` (UTC time of day) -> (h, m, s); None passes through."""
-    if text is None:
-        return None
-    m = _HMS.match(str(text).strip())
-    if not m:
-        raise InputError(None, "--start-at", f"must be a UTC time of day HH:MM:SS, got {text!r}")
-    return int(m.group(1)), int(m.group(2)), int(m.group(3))
-
-
-@dataclass(frozen=True)
-class MissionOptions:
-    """How a plan becomes missions (issue 4 "CLI"; defaults in brackets).
-
-    timing ['per-step'|'arrival'], finish ['land'|'loiter'|'rtl'], vehicle_type
-    ['copter'|'plane'], max_speed_m_s [None: the type's, 15 copter / 22 plane],
-    start_at [None: computed LOITER_TIME hold; 'HH:MM:SS': NAV_DELAY until then,
-    UTC], max_items [700, items on the wire incl. home], fence_margin_m [50],
-    building_margin_m [10], sync_margin_s [10: shortest hold], corner_loss_s
-    [0: no corner compensation; None: compensate the vehicle model's calibrated
-    corner model (issue 10); S > 0: compensate S seconds lost per turn],
-    transit_speed_m_s [None: flight.speed_m_s], homes [None: each vehicle's
-    ``start_m`` at the origin's elevation; else {id: (lat, lon, alt_amsl)}],
-    strict [False: UNSAFE findings are warnings; True: they refuse the export].
-    """
-
-    timing: str = "per-step"
-    finish: str = "land"
-    vehicle_type: str = "copter"
-    max_speed_m_s: float | None = None
-    start_at: str | None = None
-    max_items: int = DEFAULT_MAX_ITEMS
-    fence_margin_m: float = 50.0
-    building_margin_m: float = 10.0
-    sync_margin_s: float = 10.0
-    corner_loss_s: float | None = 0.0
-    transit_speed_m_s: float | None = None
-    homes: dict[int, tuple[float, float, float]] | None = field(default=None, hash=False)
-    strict: bool = False
-
-    def __post_init__(self) -> None:
-        def bad(name: str, msg: str) -> InputError:
-            return InputError(None, name, msg)
-
-        if self.timing not in tm.TIMINGS:
-            raise bad("--timing", f"must be one of {', '.join(tm.TIMINGS)}, got {self.timing!r}")
-        if self.finish not in FINISHES:
-            raise bad("--finish", f"must be one of {', '.join(FINISHES)}, got {self.finish!r}")
-        if self.vehicle_type not in VEHICLE_TYPES:
-            raise bad("--vehicle", f"must be one of {', '.join(VEHICLE_TYPES)}, got {self.vehicle_type!r}")
-        if self.max_speed_m_s is not None and not (self.max_speed_m_s > 0 and math.isfinite(self.max_speed_m_s)):
-            raise bad("--max-speed", f"must be a positive number, got {self.max_speed_m_s!r}")
-        if int(self.max_items) < 3:
-            raise bad("--max-items", f"must be at least 3, got {self.max_items!r}")
-        for name in ("fence_margin_m", "building_margin_m", "sync_margin_s"):
-            v = getattr(self, name)
-            if not (v >= 0 and math.isfinite(v)):
-                raise bad(name, f"must be >= 0, got {v!r}")
-        if self.corner_loss_s is not None and not (self.corner_loss_s >= 0 and math.isfinite(self.corner_loss_s)):
-            raise bad("--corner-loss", f"must be >= 0 seconds, got {self.corner_loss_s!r}")
-        parse_start_at(self.start_at)
-
-    @property
-    def model(self) -> VehicleModel:
-        """The vehicle model of ``vehicle_type``."""
-        return VEHICLE_MODELS[self.vehicle_type]
-
-    @property
-    def max_speed(self) -> float:
-        """The speed limit in force (m/s)."""
-        return self.model.max_speed_m_s if self.max_speed_m_s is None else float(self.max_speed_m_s)
-
-    @property
-    def corner_model(self) -> tm.CornerModel:
-        """The corner model the leg speeds compensate (NO_CORNER_LOSS: none)."""
-        if self.corner_loss_s is None:
-            return self.model.corner_model
-        return tm.constant_turn_model(float(self.corner_loss_s))
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able copy (for the mission set manifest)."""
-        d = {k: getattr(self, k) for k in ("timing", "finish", "vehicle_type", "max_speed_m_s", "start_at",
-                                           "max_items", "fence_margin_m", "building_margin_m", "sync_margin_s",
-                                           "corner_loss_s", "transit_speed_m_s", "strict")}
-        d["max_items"] = int(d["max_items"])
-        if self.homes:
-            d["homes"] = {str(k): list(v) for k, v in self.homes.items()}
-        return d
-
-
-def recommended_nav_params(options: MissionOptions, cruise_m_s: float, max_leg_m_s: float,
-                           min_radius_m: float) -> dict[str, float]:
-    """Navigation parameters (ArduPilot names) the uploader should set and verify (issue 10).
-
-    Copter: the settings that flew the recorded grid mission closest to the
-    plan (WPNAV_RADIUS 10 m, WPNAV_ACCEL 5 m/s^2, WPNAV_JERK 5 m/s^3) and
-    ANGLE_MAX 45 deg when a leg needs more than the ~10 m/s a 30 deg lean
-    allows. Plane: cruise and maximum airspeed around the leg speeds (the
-    minimum, a stall margin, is left to the airframe), 45 deg bank and a
-    waypoint radius that starts a 45-deg turn in time.
-    """
-    if options.vehicle_type == "copter":
-        return {"WPNAV_SPEED": round(cruise_m_s * 100.0), "WPNAV_RADIUS": 1000.0, "WPNAV_ACCEL": 500.0,
-                "WPNAV_JERK": 5.0, "ANGLE_MAX": 4500.0 if max_leg_m_s > 10.0 else 3000.0}
-    model = options.model
-    turn_r = max_leg_m_s ** 2 / (tm.GRAVITY_M_S2 * math.tan(math.radians(model.max_tilt_deg)))
-    return {"AIRSPEED_CRUISE": round(cruise_m_s, 2),
-            "AIRSPEED_MAX": float(math.ceil(max(max_leg_m_s * 1.15, cruise_m_s))),
-            "ROLL_LIMIT_DEG": model.max_tilt_deg,
-            "WP_RADIUS": float(math.ceil(turn_r * math.tan(math.radians(22.5)))),
-            "WP_LOITER_RAD": float(math.ceil(max(turn_r * 1.5, 30.0)))}
-
-
-def _transit_time(distance_m: float, speed: float, accel: float) -> float:
-    """Rest-to-rest time over ``distance_m`` at ``speed`` with acceleration ``accel`` (trapezoid)."""
-    if distance_m <= 0:
-        return 0.0
-    if distance_m >= speed * speed / accel:
-        return distance_m / speed + speed / accel
-    return 2.0 * math.sqrt(distance_m / accel)
-
-
-@dataclass(frozen=True)
 class _Vehicle:
     """Per-vehicle intermediate results of the builder."""
 
@@ -230,6 +77,7 @@ class _Vehicle:
     home_m: np.ndarray
     pre_s: float
     late_s: float
+    land_m: np.ndarray | None = None
 
 
 class _Timeline:
@@ -313,8 +161,8 @@ class MissionBuilder:
         alt = scenario.flight.altitude_m if relative else origin.alt_amsl_m + scenario.flight.altitude_m
         vehicles = [self._vehicle(i, vp, plan.steps, scenario, frame, homes[vp.id], transit_v)
                     for i, vp in enumerate(plan.vehicles)]
-        self._check_homes(vehicles, scenario)
         zones, fence_items = self._fence(plan, scenario, frame, vehicles)
+        self._check_homes(vehicles, zones[0])
         t0 = max(v.pre_s for v in vehicles) + opt.sync_margin_s
         missions = [self._mission(v, scenario, frame, alt_frame, alt, transit_v, t0, start_at, fence_items)
                     for v in vehicles]
@@ -345,6 +193,9 @@ class MissionBuilder:
                 lat, lon, alt = self.options.homes[vp.id]
                 hx, hy = frame.to_local(lat, lon)
                 homes[vp.id] = (np.array([float(hx), float(hy)]), float(alt))
+            elif spec.launch is not None:
+                hx, hy = frame.to_local(*spec.launch)
+                homes[vp.id] = (np.array([float(hx), float(hy)]), float(scenario.area.origin.alt_amsl_m))
             else:
                 homes[vp.id] = (np.asarray(spec.start_m, dtype=float), float(scenario.area.origin.alt_amsl_m))
         return homes
@@ -372,19 +223,30 @@ class MissionBuilder:
         home_m, home_alt = home
         start_m = scenario.area.cell_centre_m(legs.cells[0])
         dist = float(np.hypot(*(start_m - home_m)))
-        pre = scenario.flight.altitude_m / model.climb_rate_m_s + _transit_time(dist, transit_v, model.accel_m_s2)
+        pre = pre_search_s(model, scenario.flight.altitude_m, dist, transit_v)
         hlat, hlon = frame.to_int(home_m[0], home_m[1])
-        return _Vehicle(i, vp.id, legs, speeds, times, (int(hlat), int(hlon), home_alt), home_m, pre, late)
+        spec = next(s for s in scenario.vehicles if s.id == vp.id)
+        land = None
+        if spec.land is not None:
+            land = np.array([float(c) for c in frame.to_local(*spec.land)])
+            if float(np.hypot(*(land - scenario.area.cell_centre_m(legs.cells[-1])))) < LAND_AT_END_CELL_M:
+                land = None
+        return _Vehicle(i, vp.id, legs, speeds, times, (int(hlat), int(hlon), home_alt), home_m, pre, late, land)
 
-    def _check_homes(self, vehicles: list[_Vehicle], scenario: Scenario) -> None:
-        """Warn about homes outside the inclusion fence and a plane landing with no approach."""
+    def _check_homes(self, vehicles: list[_Vehicle], inclusion: fence_mod.FenceZone) -> None:
+        """Warn about homes outside the inclusion fence, shared launch points and a plane landing with no approach."""
         opt = self.options
-        w_m, h_m = scenario.area.extent_m
-        fm = opt.fence_margin_m
+        fence = inclusion.geometry()
         for v in vehicles:
-            if not (-fm <= v.home_m[0] <= w_m + fm and -fm <= v.home_m[1] <= h_m + fm):
-                self.warnings_.append(f"vehicle {v.vid}: home lies outside the inclusion fence (area + {fm:g} m): "
-                                      "the fence would be breached at take-off")
+            if not fence.covers(shapely.Point(v.home_m)):
+                self.warnings_.append(f"vehicle {v.vid}: home lies outside the inclusion fence (area + "
+                                      f"{inclusion.margin_m:g} m): the fence would be breached at take-off")
+        shared: dict[tuple[int, int], list[int]] = {}
+        for v in vehicles:
+            shared.setdefault(v.home[:2], []).append(v.vid)
+        for ids in (ids for ids in shared.values() if len(ids) > 1):
+            self.warnings_.append(f"vehicles {', '.join(map(str, ids))} share one launch point: take them off one "
+                                  "after another (each holds at its start cell until the common search start)")
         if opt.vehicle_type == "plane" and opt.finish == "land":
             self.warnings_.append("plane: --finish land descends onto the end cell from the search altitude with no "
                                   "approach leg; prefer --finish rtl or loiter and land from the ground station")
@@ -392,18 +254,24 @@ class MissionBuilder:
     def _fence(self, plan: Plan, scenario: Scenario, frame: LocalFrame,
                vehicles: list[_Vehicle]) -> tuple[Any, tuple[MissionItem, ...]]:
         """The fence zones around every path flown (home included) and their fence items."""
-        paths = [np.vstack([v.home_m, scenario.area.cell_centre_m(plan.vehicles[v.index].cells)]) for v in vehicles]
+        paths = [np.vstack([v.home_m, scenario.area.cell_centre_m(plan.vehicles[v.index].cells)]
+                           + ([v.land_m] if v.land_m is not None else [])) for v in vehicles]
 
         def describe(j: int, k: int) -> str:
             v = vehicles[j]
+            c = plan.vehicles[v.index].cells
             if k == 0:
                 return f"vehicle {v.vid} on its transit from home to the start cell"
-            c = plan.vehicles[v.index].cells
+            if k >= len(c):
+                return f"vehicle {v.vid} on its transit from the end cell to its landing point"
             return f"vehicle {v.vid} between steps {k} and {k + 1} ({c[k - 1].tolist()} -> {c[k].tolist()})"
 
         zones, warnings = fence_mod.fence_zones(scenario, paths, self.options.fence_margin_m,
-                                                self.options.building_margin_m, describe)
-        self.warnings_.extend(warnings)
+                                                self.options.building_margin_m, describe, frame)
+        keepout = shapely.union_all([shapely.LineString(p).buffer(fence_mod.CLEARANCE_SLACK_M) for p in paths
+                                     if len(p) > 1])
+        zones, fitted = fit_fence(zones, self.options.fence_storage, keepout)
+        self.warnings_.extend(warnings + fitted)
         return zones, fence_mod.fence_items(zones, frame)
 
     def _check_separation(self, vehicles: list[_Vehicle], scenario: Scenario) -> float:
@@ -467,7 +335,8 @@ class MissionBuilder:
         items = _Timeline(None if start_at else search_start)
         first = self._start_items(items, v, H, alt_frame, alt, transit_v, hold, (int(lat[0]), int(lon[0])), start_at)
         last, changes = self._search_items(items, v, alt_frame, alt, lat, lon, transit_v)
-        self._finish_item(items, v, H, alt_frame, alt, (int(lat[-1]), int(lon[-1])), wp_m[-1], transit_v)
+        self._finish_item(items, v, H, alt_frame, alt, (int(lat[-1]), int(lon[-1])), wp_m[-1], transit_v,
+                          frame)
         load = self._check_turns(v)
         meta = self._meta(v, scenario, transit_v, hold, search_start, start_at, changes, load)
         rally = fence_mod.rally_items(wp_m[-1:], frame, H + scenario.area.origin.alt_amsl_m - v.home[2])
@@ -521,19 +390,26 @@ class MissionBuilder:
         return last, changes
 
     def _finish_item(self, items: _Timeline, v: _Vehicle, H: float, alt_frame: int, alt: float,
-                     end_xy: tuple[int, int], end_m: np.ndarray, transit_v: float) -> None:
-        """Land on, loiter over or return from the end cell (``--finish``)."""
+                     end_xy: tuple[int, int], end_m: np.ndarray, transit_v: float, frame: LocalFrame) -> None:
+        """Land on (or at the vehicle's landing point), loiter over or return from the end cell (``--finish``)."""
         opt, model = self.options, self.options.model
         arrival = float(v.times[-1])
         ex, ey = end_xy
-        if opt.finish == "land":
+        if opt.finish == "land" and v.land_m is not None:  # the vehicle's landing point (a road, the launch site)
+            lx, ly = (int(c) for c in frame.to_int(v.land_m[0], v.land_m[1]))
+            leg = float(np.hypot(*(v.land_m - end_m)))
+            over = arrival + tm.transit_time_s(leg, transit_v, model.accel_m_s2)
+            items.add(MissionItem(CMD_NAV_WAYPOINT, alt_frame, x=lx, y=ly, z=alt), over)
+            items.add(MissionItem(CMD_NAV_LAND, alt_frame, x=lx, y=ly, z=0.0),
+                      arrival + landing_s(model, H, leg, transit_v))
+        elif opt.finish == "land":
             items.add(MissionItem(CMD_NAV_LAND, alt_frame, x=ex, y=ey, z=0.0), arrival + H / model.descent_rate_m_s)
         elif opt.finish == "loiter":
             items.add(MissionItem(CMD_NAV_LOITER_UNLIM, alt_frame, x=ex, y=ey, z=alt), None)
         else:
             back = float(np.hypot(*(end_m - v.home_m)))
             items.add(MissionItem(CMD_NAV_RETURN_TO_LAUNCH, FRAME_MISSION),
-                      arrival + _transit_time(back, transit_v, model.accel_m_s2) + H / model.descent_rate_m_s)
+                      arrival + tm.transit_time_s(back, transit_v, model.accel_m_s2) + H / model.descent_rate_m_s)
 
     def _check_turns(self, v: _Vehicle) -> tm.TurnLoad:
         """The turns' load; MissionBuildError when a 45-deg turn needs more lean or bank than the vehicle has."""

@@ -88,6 +88,15 @@ def merge_legs(cells: np.ndarray, cell_size_m: float) -> Legs:
     return Legs(cells[index], index, moves, diagonal, length)
 
 
+def transit_time_s(distance_m: float, speed: float, accel: float) -> float:
+    """Rest-to-rest time over ``distance_m`` at ``speed`` with acceleration ``accel`` (trapezoid)."""
+    if distance_m <= 0:
+        return 0.0
+    if distance_m >= speed * speed / accel:
+        return distance_m / speed + speed / accel
+    return 2.0 * math.sqrt(distance_m / accel)
+
+
 def per_step_speeds(legs: Legs, step_s: float) -> np.ndarray:
     """Leg speeds (m/s) that keep the plan's step timing: length / (moves * step_s)."""
     return legs.length_m / (legs.moves * step_s)

@@ -33,9 +33,14 @@ class LocalFrame:
     _fwd: Transformer = field(init=False, repr=False, compare=False)
     _inv: Transformer = field(init=False, repr=False, compare=False)
 
+    @property
+    def crs(self) -> str:
+        """The frame as a PROJ string (for rasterio and pyproj)."""
+        return (f"+proj=aeqd +lat_0={self.origin.lat!r} +lon_0={self.origin.lon!r} "
+                "+x_0=0 +y_0=0 +ellps=WGS84 +units=m +no_defs")
+
     def __post_init__(self) -> None:
-        crs = (f"+proj=aeqd +lat_0={self.origin.lat!r} +lon_0={self.origin.lon!r} "
-               "+x_0=0 +y_0=0 +ellps=WGS84 +units=m +no_defs")
+        crs = self.crs
         object.__setattr__(self, "_fwd", Transformer.from_crs(crs, "EPSG:4326", always_xy=True))
         object.__setattr__(self, "_inv", Transformer.from_crs("EPSG:4326", crs, always_xy=True))
 

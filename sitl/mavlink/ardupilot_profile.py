@@ -1,4 +1,5 @@
-"""How ArduPilot's AP_Mission returns the items it stores (what a verifying download sees).
+"""How ArduPilot's AP_Mission returns the items it stores (what a verifying download sees), and how
+much fence its storage holds (end of the module).
 
 AP_Mission converts each MISSION_ITEM_INT to its own compact command
 (``mavlink_int_to_mission_cmd``) and back (``mission_cmd_to_mavlink_int``);
@@ -41,3 +42,33 @@ def returned_params(command: int, params: tuple[float, float, float, float]) -> 
     elif command == CMD_NAV_LAND:
         p4 = _direction(p4)
     return p1, p2, p3, p4
+
+
+# ------------------------------------------------------------------ fence storage (AC_PolyFence_loader)
+#
+# ArduPilot keeps the fence in the StorageManager's "fence" areas: on a board with 16 KB of storage
+# or more (STORAGE_NUM_AREAS >= 13: Pixhawk 1, Cube and their successors; SITL too) ArduCopter has
+# 48 + 256 + 256 = 560 bytes of them, ArduPlane and Rover 160 + 256 + 256 = 672 (StorageManager.cpp).
+# AC_PolyFence_loader::write_fence refuses a fence whose fence_storage_space_required exceeds that:
+# a 4-byte header, per polygon 1 type byte, 1 vertex-count byte (so at most 255 vertices) and 8 bytes
+# a vertex, per circle 1 + 12 bytes, and 1 end-of-storage byte; an upload of more items than
+# storage / 8 (max_items: 70 on a copter) is refused at MISSION_COUNT.
+
+FENCE_STORAGE_BYTES = {"copter": 560, "plane": 672}
+FENCE_HEADER_BYTES = 4
+FENCE_END_BYTES = 1
+FENCE_POLYGON_BYTES = 2
+FENCE_VERTEX_BYTES = 8
+FENCE_CIRCLE_BYTES = 13
+FENCE_MAX_POLYGON_VERTICES = 255
+
+
+def fence_storage_bytes(polygon_vertices: list[int], circles: int) -> int:
+    """Bytes ArduPilot's fence storage needs for polygons of these vertex counts and ``circles`` circles."""
+    return (FENCE_HEADER_BYTES + FENCE_END_BYTES + sum(FENCE_POLYGON_BYTES + FENCE_VERTEX_BYTES * n
+                                                       for n in polygon_vertices) + FENCE_CIRCLE_BYTES * circles)
+
+
+def fence_max_items(storage_bytes: int) -> int:
+    """The most fence items an upload may announce (AC_PolyFence_loader::max_items)."""
+    return storage_bytes // FENCE_VERTEX_BYTES
