@@ -36,7 +36,11 @@ def add_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--corner-loss", default="0", metavar="S|auto",
                    help="corner compensation: seconds lost per turn, or 'auto': the vehicle model's fitted "
                         "corner model (copter: ArduCopter SITL, tuned nav); default 0 = none")
-    p.add_argument("--fence-margin", type=float, default=50.0, metavar="M", help="inclusion fence margin (m)")
+    p.add_argument("--fence-margin", type=float, default=None, metavar="M",
+                   help="inclusion fence margin (m; default 50 around the grid, 0 on a scenario's [area] boundary)")
+    p.add_argument("--fence-storage", type=int, default=None, metavar="BYTES",
+                   help="the autopilot's fence storage; zones are merged to fit it (default ArduPilot's: 560 bytes "
+                        "copter, 672 plane, on boards with 16 KB of storage)")
     p.add_argument("--building-margin", type=float, default=10.0, metavar="M",
                    help="safety margin around tall buildings (m)")
     p.add_argument("--strict", action="store_true",
@@ -58,6 +62,7 @@ def options_from_args(args: argparse.Namespace) -> MissionOptions:
     return MissionOptions(timing=args.timing, finish=args.finish, vehicle_type=args.vehicle,
                           max_speed_m_s=args.max_speed, start_at=args.start_at, max_items=args.max_items,
                           corner_loss_s=corner, fence_margin_m=args.fence_margin,
+                          fence_storage_bytes=args.fence_storage,
                           building_margin_m=args.building_margin, strict=args.strict)
 
 

@@ -138,12 +138,14 @@ def inclusion_zone(scenario: Scenario, paths_m: list[np.ndarray], margin_m: floa
         return FenceZone("polygon", True, vertices_m=np.array([[-m, -m], [w + m, -m], [w + m, h + m], [-m, h + m]]),
                          margin_m=m)
     geom = area if m <= 0 else area.buffer(m, join_style="mitre", mitre_limit=2.0)
-    corridors = []
+    legs: dict[tuple[float, float], list] = {}  # the transits from a launch point and to a landing point, by point
     for p in paths_m:
-        for leg in (p[:2], p[-2:]):  # the transits from the launch point and to the landing point
+        for point, leg in ((p[0], p[:2]), (p[-1], p[-2:])):
             if len(leg) == 2 and not geom.covers(shapely.LineString(leg)):
-                corridors.append(shapely.LineString(leg).buffer(CORRIDOR_HALF_WIDTH_M, cap_style="square",
-                                                                join_style="mitre"))
+                legs.setdefault((round(float(point[0]), 1), round(float(point[1]), 1)), []).append(leg)
+    corridors = [shapely.union_all([shapely.LineString(leg).buffer(CORRIDOR_HALF_WIDTH_M, cap_style="square",
+                                                                   join_style="mitre") for leg in group]).convex_hull
+                 for group in legs.values()]
     geom = shapely.union_all([geom] + corridors)
     parts = sorted(getattr(geom, "geoms", [geom]), key=lambda g: -g.area)
     joined = parts[0]

@@ -80,7 +80,7 @@ def snap_cells(points: list[Point], grid: AreaGrid, blocked: np.ndarray, what: s
     cand = np.argwhere(ok)
     centres = (cand + 0.5) * grid.cell_size_m
     cells: list[tuple[int, int]] = []
-    warnings = []
+    moved: dict[tuple[str, str], list[tuple[int, tuple[int, int], float]]] = {}
     for k, p in enumerate(points):
         x, y = grid.frame.to_local(p.lat, p.lon)
         d = np.hypot(centres[:, 0] - float(x), centres[:, 1] - float(y))
@@ -96,20 +96,30 @@ def snap_cells(points: list[Point], grid: AreaGrid, blocked: np.ndarray, what: s
             raise InputError(None, f"--{what}", f"no free cell left for vehicle {k + 1}")
         cell = (int(cand[chosen, 0]), int(cand[chosen, 1]))
         cells.append(cell)
-        warnings.extend(_moved(p, cell, float(x), float(y), grid, blocked, k + 1, what, float(d[chosen])))
-    return cells, warnings
+        why = _where(float(x), float(y), grid, blocked)
+        if why:
+            moved.setdefault((p.label, why), []).append((k + 1, cell, float(d[chosen])))
+    return cells, [_moved_note(what, label, why, got) for (label, why), got in moved.items()]
 
 
-def _moved(p: Point, cell: tuple[int, int], x: float, y: float, grid: AreaGrid, blocked: np.ndarray, vid: int,
-           what: str, dist: float) -> list[str]:
+def _where(x: float, y: float, grid: AreaGrid, blocked: np.ndarray) -> str | None:
+    """Why a point is not its vehicle's cell: it lies in a blocked cell or outside the area (None: neither)."""
     lx, ly = grid.cells
-    cs = grid.cell_size_m
-    ix, iy = int(math.floor(x / cs)), int(math.floor(y / cs))
-    in_grid = 0 <= ix < lx and 0 <= iy < ly
-    if in_grid and grid.mask[ix, iy] and blocked[ix, iy]:
-        return [f"{what} point {p.label} lies in a blocked cell {[ix, iy]} (tall building or no-fly zone): vehicle "
-                f"{vid} {'starts' if what == 'launch' else 'ends'} at cell {list(cell)}, {dist:.0f} m away"]
-    if not in_grid or not grid.mask[ix, iy]:
-        return [f"{what} point {p.label} lies outside the search area: vehicle {vid} flies {dist:.0f} m between it "
-                f"and cell {list(cell)} (the exported fence takes in a corridor)"]
-    return []
+    ix, iy = int(math.floor(x / grid.cell_size_m)), int(math.floor(y / grid.cell_size_m))
+    if not (0 <= ix < lx and 0 <= iy < ly) or not grid.mask[ix, iy]:
+        return "outside"
+    return "blocked" if blocked[ix, iy] else None
+
+
+def _moved_note(what: str, label: str, why: str, got: list[tuple[int, tuple[int, int], float]]) -> str:
+    ids = ", ".join(str(v) for v, _, _ in got)
+    cells = ", ".join(str(list(c)) for _, c, _ in got)
+    lo, hi = min(d for _, _, d in got), max(d for _, _, d in got)
+    dist = f"{lo:.0f} m" if hi - lo < 1 else f"{lo:.0f}-{hi:.0f} m"
+    verb = "start" if what == "launch" else "end"
+    who = f"vehicle{'s' if len(got) > 1 else ''} {ids}"
+    if why == "blocked":
+        return (f"{what} point {label} lies in a blocked cell (tall building or no-fly zone): {who} {verb} at "
+                f"cell{'s' if len(got) > 1 else ''} {cells}, {dist} away")
+    return (f"{what} point {label} lies outside the search area: {who} fl{'y' if len(got) > 1 else 'ies'} {dist} "
+            f"between it and cell{'s' if len(got) > 1 else ''} {cells} (the exported fence takes in a corridor)")

@@ -13,7 +13,7 @@ MILE_M = 1609.344
 _LENGTH_UNITS = {"": 1.0, "m": 1.0, "meter": 1.0, "meters": 1.0, "metre": 1.0, "metres": 1.0, "km": 1000.0,
                  "ft": FOOT_M, "feet": FOOT_M, "foot": FOOT_M, "'": FOOT_M, "mi": MILE_M, "nm": 1852.0}
 _LENGTH = re.compile(r"^\s*([-+]?\d+(?:[.,]\d+)?|[-+]?\.\d+)\s*([a-zA-Z']*)\s*$")
-_DURATION_PART = re.compile(r"(\d+(?:\.\d+)?)\s*(h|hr|hrs|hours?|m|min|mins|minutes?|s|sec|secs|seconds?)",
+_DURATION_PART = re.compile(r"(\d+(?:\.\d+)?)\s*(hours?|hrs|hr|h|minutes?|mins|min|m|seconds?|secs|sec|s)",
                             re.IGNORECASE)
 _DURATION_UNITS = {"h": 3600.0, "m": 60.0, "s": 1.0}
 

@@ -57,6 +57,8 @@ LAYERS: tuple[Layer, ...] = (
           "the paper's comparison study, figures, the scenario generator"),
     Layer("export", ("missionplan.export",), ("core", "world", "mavlink"),
           "plan -> mission set: mission building, timing, fences, ground-station file formats"),
+    Layer("geo", ("missionplan.geo",), ("core", "world", "export"),
+          "importers for real searches: areas, priors, buildings, no-fly zones, launch points -> scenarios"),
     Layer("vehicle", ("sitl.vehicle",), ("core", "mavlink"),
           "the simulated autopilot"),
     Layer("gcs", ("sitl.gcs",), ("core", "mavlink", "world", "objective", "export"),
@@ -69,7 +71,7 @@ LAYERS: tuple[Layer, ...] = (
           "fly a mission set: upload, start, keep time, re-plan in flight; the demo"),
     Layer("cli", ("missionplan.cli", "missionplan.__main__"),
           tuple(n for n in ("core", "mavlink", "world", "objective", "planning", "planning.make", "study",
-                            "export", "vehicle", "gcs", "launch", "flight")),
+                            "export", "geo", "vehicle", "gcs", "launch", "flight")),
           "the command line: one module per subcommand, exit codes"),
 )
 
