@@ -6,7 +6,9 @@ Layout of ``OUTDIR`` (all files written atomically):
 - ``plan.json``: a copy of the plan (the flight report recomputes payoff from it);
 - ``vehicle-<id>.plan``: QGroundControl plan (mission, geofence, rally points);
 - ``vehicle-<id>.waypoints``: Mission Planner ``QGC WPL 110`` (the same mission);
-- ``search.geojson``: paths, zones and subregions for GIS tools.
+- ``search.geojson``: paths, zones and subregions for GIS tools;
+- ``search.kml``: tracks in 3D, fence, start and end points for Google Earth;
+- ``vehicle-<id>.gpx``: each vehicle's planned track and points (CalTopo/SARTopo import GPX).
 
 Manifest (``format`` "missionplan-mission-set", ``version`` 1)::
 
@@ -15,8 +17,8 @@ Manifest (``format`` "missionplan-mission-set", ``version`` 1)::
      "step_s", "altitude_m", "altitude_frame" ("relative" | "amsl"),
      "origin": {"lat", "lon", "alt_amsl_m"}, "options": {...},
      "search_start_utc" ("HH:MM:SS" | null), "arrival_spread_s", "min_separation_m", "warnings": [...],
-     "geojson": "search.geojson",
-     "vehicles": [{"id", "plan_file", "waypoints_file", "vehicle_type", "cruise_speed_m_s",
+     "geojson": "search.geojson", "kml": "search.kml",
+     "vehicles": [{"id", "plan_file", "waypoints_file", "gpx_file", "vehicle_type", "cruise_speed_m_s",
                    "search_seq": [first, last], "timeline_s": [t | null per mission item],
                    "arrival_s", "arrival_mission_s", "items": {"mission", "fence", "rally"},
                    "nav_params": {...}, "fence_params": {...}, "meta": {...}}]}
@@ -50,6 +52,8 @@ from missionplan.core.plan import Plan
 from missionplan.core.scenario import Origin, Scenario, load_scenario
 from missionplan.export.build import MissionBuilder, MissionOptions
 from missionplan.export.formats.geojson import mission_set_geojson, write_geojson
+from missionplan.export.formats.gpx import mission_gpx, write_gpx
+from missionplan.export.formats.kml import mission_set_kml, write_kml
 from missionplan.export.formats.qgc_plan import read_qgc_plan, write_qgc_plan
 from missionplan.export.formats.wpl import read_wpl, write_wpl
 from missionplan.world.geodesy import LocalFrame
@@ -60,6 +64,7 @@ VERSION = 1
 MANIFEST = "missions.json"
 PLAN_COPY = "plan.json"
 GEOJSON = "search.geojson"
+KML = "search.kml"
 
 
 class MissionSetError(InputError):
@@ -128,8 +133,8 @@ def _rel(path: Path | None, base: Path) -> str | None:
 
 def _set_file(name: str) -> bool:
     """Whether ``name`` is a file a mission set writes (manifest, plan copy, vehicle files, GeoJSON)."""
-    return name in (MANIFEST, PLAN_COPY, GEOJSON) or (
-        name.startswith("vehicle-") and name.endswith((".plan", ".waypoints")))
+    return name in (MANIFEST, PLAN_COPY, GEOJSON, KML) or (
+        name.startswith("vehicle-") and name.endswith((".plan", ".waypoints", ".gpx")))
 
 
 def write_mission_set(outdir: str | Path, plan: Plan, scenario: Scenario, builder: MissionBuilder) -> Path:
@@ -178,9 +183,11 @@ def _write_set(stage: Path, out: Path, plan: Plan, scenario: Scenario, builder: 
         pf, wf = vehicle_files(vm.vehicle_id)
         write_qgc_plan(vm, stage / pf)
         write_wpl(vm, stage / wf)
+        gf = f"vehicle-{vm.vehicle_id}.gpx"
+        write_gpx(mission_gpx(vm, scenario.name), stage / gf)
         meta = dict(vm.meta)
         vehicles.append({
-            "id": vm.vehicle_id, "plan_file": pf, "waypoints_file": wf, "vehicle_type": vm.vehicle_type,
+            "id": vm.vehicle_id, "plan_file": pf, "waypoints_file": wf, "gpx_file": gf, "vehicle_type": vm.vehicle_type,
             "cruise_speed_m_s": vm.cruise_speed_m_s, "search_seq": list(vm.search_seq),
             "timeline_s": [None if t is None else round(t, 3) for t in vm.timeline_s],
             "arrival_s": meta.get("arrival_s"), "arrival_mission_s": meta.get("arrival_mission_s"),
@@ -188,6 +195,8 @@ def _write_set(stage: Path, out: Path, plan: Plan, scenario: Scenario, builder: 
             "nav_params": meta.pop("nav_params", {}), "fence_params": meta.pop("fence_params", {}), "meta": meta,
         })
     write_geojson(mission_set_geojson(plan, scenario, builder.missions_, builder.zones_, builder.frame_), stage / GEOJSON)
+    write_kml(mission_set_kml(scenario, builder.missions_, builder.zones_, builder.frame_,
+                              f"{scenario.name}: {plan.method}, T = {plan.steps}"), stage / KML)
     o = scenario.area.origin
     manifest = {
         "format": FORMAT, "version": VERSION,
@@ -199,7 +208,7 @@ def _write_set(stage: Path, out: Path, plan: Plan, scenario: Scenario, builder: 
         "options": builder.options.to_dict(),
         "search_start_utc": builder.search_start_utc_, "arrival_spread_s": round(builder.arrival_spread_s_, 3),
         "min_separation_m": None if not math.isfinite(builder.min_separation_m_) else round(builder.min_separation_m_, 2),
-        "warnings": list(builder.warnings_), "geojson": GEOJSON, "vehicles": vehicles,
+        "warnings": list(builder.warnings_), "geojson": GEOJSON, "kml": KML, "vehicles": vehicles,
     }
     return atomic_write_json(stage / MANIFEST, manifest)
 

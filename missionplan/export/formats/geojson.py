@@ -3,9 +3,11 @@
 Coordinates are [lon, lat] (RFC 7946 axis order), 7 decimals. Features carry
 ``properties.kind``:
 
-- ``area``: the grid rectangle; ``building``: every footprint (``tall`` true
-  for no-fly zones, X^R); ``fence``: inclusion/exclusion zones (circles as
-  64-gons with ``radius_m``);
+- ``area``: the grid rectangle; ``search-area``: the ``[area] boundary``'s
+  rings; ``nofly``: the ``[[nofly]]`` zones (``blocks`` at the flight
+  altitude); ``building``: every footprint (``tall`` true for no-fly zones,
+  X^R); ``fence``: inclusion/exclusion zones (circles as 64-gons with
+  ``radius_m``, ``sources``: what each fences);
 - ``search-path``: a vehicle's planned cells (LineString of cell centres);
   ``mission-route``: its positional mission items in order (``seqs`` and the
   predicted ``timeline_s`` of each vertex); ``rally``: rally points;
@@ -116,6 +118,13 @@ def mission_set_geojson(plan: Plan, scenario: Scenario, missions: list[VehicleMi
     feats = [_feature({"type": "Polygon", "coordinates": [_ring(frame, [[0, 0], [w, 0], [w, h], [0, h]])]},
                       kind="area", name=scenario.name, cells=list(scenario.area.cells),
                       cell_size_m=scenario.area.cell_size_m)]
+    for ring in scenario.area.boundary or ():
+        feats.append(_feature({"type": "Polygon", "coordinates": [[list(v) for v in ring] + [list(ring[0])]]},
+                              kind="search-area", name=scenario.name))
+    for j, z in enumerate(scenario.nofly):
+        feats.append(_feature({"type": "Polygon", "coordinates": [_ring(frame, z.polygon_m(CIRCLE_SEGMENTS))]},
+                              kind="nofly", index=j, name=z.name, floor_m=z.floor_m, ceiling_m=z.ceiling_m,
+                              blocks=z.blocks(scenario.flight.altitude_m)))
     for i, b in enumerate(scenario.buildings):
         feats.append(_feature({"type": "Polygon", "coordinates": [_ring(frame, b.polygon_m(CIRCLE_SEGMENTS))]},
                               kind="building", index=i, shape=b.shape, height_m=b.height_m, tall=scenario.tall(b)))
@@ -124,6 +133,8 @@ def mission_set_geojson(plan: Plan, scenario: Scenario, missions: list[VehicleMi
         props = {"kind": "fence", "inclusion": z.inclusion, "shape": z.kind, "margin_m": round(z.margin_m, 3)}
         if z.building is not None:
             props["building"] = z.building
+        if z.sources:
+            props["sources"] = list(z.sources)
         if z.kind == "circle":
             props["radius_m"] = round(z.radius_m, 3)
         feats.append(_feature({"type": "Polygon", "coordinates": [_ring(frame, pts)]}, **props))
