@@ -32,8 +32,8 @@ def test_export_and_load(setup, tmp_path):
     ms = export_mission_set(plan, sc, out, MissionOptions())
     b = MissionBuilder(MissionOptions()).build(plan, sc)
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted([MANIFEST, "plan.json", "search.geojson"] +
-                           [f"vehicle-{v.id}.{ext}" for v in plan.vehicles for ext in ("plan", "waypoints")])
+    assert names == sorted([MANIFEST, "plan.json", "search.geojson", "search.kml"] +
+                           [f"vehicle-{v.id}.{ext}" for v in plan.vehicles for ext in ("plan", "waypoints", "gpx")])
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
     assert ms.ids == (1, 2, 3) and ms.scenario_name == sc.name
     assert ms.scenario_path == sc.path.resolve() and ms.load_scenario().name == sc.name
