@@ -257,6 +257,10 @@ def _report(plan: Plan, scenario: Scenario, missions: dict[int, VehicleMission],
     if options.report is not None:
         path = report.save(options.report)
         say(f"report written to {path}")
+        from sitl.gcs.report_files import write_report_files
+
+        for p in write_report_files(report, scenario, path):
+            say(f"written {p}")
         if options.plots:
             from sitl.gcs.report_figures import write_report_figures
 

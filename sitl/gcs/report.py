@@ -152,6 +152,8 @@ class VehicleReport:
     nofly_planned_incursions: int = 0
     arrival_reached_s: float | None = None
     lateness_p95_s: float | None = None
+    track_alt_m: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    path_cells: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form (arrays as lists, numbers rounded to what matters)."""
@@ -467,6 +469,8 @@ def _judge_vehicle(judging: _Judging, vm: VehicleMission, schedule: SearchSchedu
         lateness_s=late,
         track_t_s=track.t_s[keep],
         track_xy_m=xy[keep],
+        track_alt_m=np.asarray(track.alt_m, dtype=float)[keep],
+        path_cells=path_cells if path_cells is not None else np.zeros((0, 2), dtype=np.int64),
         planned_xy_m=planned_xy,
         flown_cells=clock_cells if clock_cells is not None else np.zeros((0, 2), dtype=np.int64),
         statustext=tuple(f"{t:.1f} s [{sev}] {txt}" for t, sev, txt in track.statustext),

@@ -138,12 +138,8 @@ def fence_breaches(fence: tuple, frame: LocalFrame, xy: np.ndarray) -> np.ndarra
 
 
 def nofly_breaches(scenario: Scenario, xy: np.ndarray) -> np.ndarray:
-    """Whether each position lies inside a tall building's footprint (X^R)."""
-    bad = np.zeros(len(xy), dtype=bool)
-    for b in scenario.buildings:
-        if scenario.tall(b):
-            bad |= b.contains(xy[:, 0], xy[:, 1])
-    return bad
+    """Whether each position lies inside a tall building's footprint (X^R) or a blocking ``[[nofly]]`` zone."""
+    return scenario.blocked_at(xy[:, 0], xy[:, 1]).reshape(len(xy))
 
 
 def fence_incursions(fence: tuple, frame: LocalFrame, t_s: np.ndarray, xy: np.ndarray) -> tuple[int, float]:
