@@ -282,7 +282,8 @@ def _read_kml(path: Path, data: bytes) -> list[Feature]:
                 try:
                     g = _closed_lines_as_polygons(shapely_shape(geom.__geo_interface__))
                 except (ValueError, TypeError, shapely.errors.GEOSException) as exc:
-                    raise InputError(path, label, f"bad geometry: {exc}") from None
+                    raise InputError(path, f"{label}.geometry", f"not a valid geometry (an area needs 3 distinct "
+                                                                f"vertices or more): {exc}") from None
                 g = shapely.force_2d(g)
                 _check_degrees(path, label, g, "lon,lat")
                 out.append(Feature(g, name, label, str(path), _kml_data(f)))
