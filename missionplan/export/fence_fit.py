@@ -7,9 +7,9 @@ per circle; at most 255 vertices a polygon). :func:`fit_fence` makes a set of zo
 
 1. an inclusion polygon with too many vertices is simplified outwards (a mitred buffer by t,
    then Douglas-Peucker by less than t, checked to cover the original);
-2. exclusion zones closer than d to each other are merged (the union of the zones grown by d/2,
-   holes filled) and simplified outwards by d, for d = 1, 2, 5, ... :data:`MERGE_STEPS_M`, until
-   the fence fits. A merged zone must stay :data:`~missionplan.export.fence.CLEARANCE_SLACK_M`
+2. exclusion zones closer than d to each other are merged (a morphological closing of their union
+   by d/2: the gaps between them filled, holes too, their outline not moved) and simplified
+   outwards by d/4, for d = 1, 2, 5, ... :data:`MERGE_STEPS_M`, until the fence fits. A merged zone must stay :data:`~missionplan.export.fence.CLEARANCE_SLACK_M`
    clear of every flown path (``keepout``); where it would not, its members stay as they were;
 3. if the fence still does not fit, the smallest exclusion zones are left out: the plan avoids
    them (the grid's no-fly cells), but the autopilot does not know them.
@@ -82,7 +82,8 @@ def _fit_inclusion(zone: FenceZone, storage_bytes: int) -> tuple[FenceZone, list
 
 
 def _merge_step(zones: list[FenceZone], d: float, keepout) -> list[FenceZone]:
-    """Zones closer than ``d`` merged and every polygon simplified outwards by ``d`` where the paths allow it."""
+    """Zones closer than ``d`` merged (a morphological closing: the gaps filled, the outline not moved) and
+    simplified outwards by ``d`` / 4, wherever the result keeps clear of ``keepout``."""
     geoms = [z.geometry() for z in zones]
     grown = [g.buffer(d / 2.0, join_style="mitre", mitre_limit=2.0) for g in geoms]
     tree = shapely.STRtree(grown)
@@ -94,16 +95,17 @@ def _merge_step(zones: list[FenceZone], d: float, keepout) -> list[FenceZone]:
             out.append(members[0])
             continue
         cover = shapely.union_all([geoms[i] for i in idx])
-        merged = grow_simplify(shapely.Polygon(max(getattr(part, "geoms", [part]), key=lambda g: g.area).exterior)
-                               if len(members) > 1 else cover, d)
-        if not merged.covers(cover) or (keepout is not None and merged.intersects(keepout)):
+        closed = part.buffer(-d / 2.0, join_style="mitre", mitre_limit=2.0) if len(members) > 1 else cover
+        closed = shapely.Polygon(max(getattr(closed, "geoms", [closed]), key=lambda g: g.area).exterior)
+        merged = None
+        for candidate in (grow_simplify(closed, d / 4.0), closed):
+            if candidate.covers(cover) and (keepout is None or not candidate.intersects(keepout)):
+                merged = candidate
+                break
+        if merged is None or (len(members) == 1 and len(merged.exterior.coords) - 1 >= len(members[0].vertices_m)):
             out.extend(members)
-            continue
-        sources = tuple(s for z in members for s in z.sources)
-        if len(members) == 1 and len(merged.exterior.coords) - 1 >= len(members[0].vertices_m):
-            out.append(members[0])
         else:
-            out.append(_polygon_zone(merged, False, sources))
+            out.append(_polygon_zone(merged, False, tuple(s for z in members for s in z.sources)))
     return out
 
 
@@ -128,19 +130,15 @@ def fit_fence(zones: list[FenceZone], storage_bytes: int, keepout=None) -> tuple
         merged = [z for z in exclusions if len(z.sources) > 1]
         names = "; ".join("+".join(z.sources[:6]) + ("+..." if len(z.sources) > 6 else "") for z in merged[:4])
         warnings.append(f"fence: {n0} exclusion zones ({before_bytes} bytes with the inclusion polygon) do not fit "
-                        f"the autopilot's {storage_bytes}-byte fence storage: merged and simplified into "
-                        f"{len(exclusions)} zones, grown by up to {reached:g} m, never shrunk"
-                        + (f" ({names}{'; ...' if len(merged) > 4 else ''})" if merged else ""))
+                        f"the autopilot's {storage_bytes}-byte fence storage: merged into {len(exclusions)} zones, "
+                        f"filling gaps under {reached:g} m and growing outlines by up to {reached / 4:g} m, never "
+                        "shrinking them" + (f": {names}{'; ...' if len(merged) > 4 else ''}" if merged else ""))
     dropped = []
     if not fits([inclusion] + exclusions, storage_bytes):
-        order = np.argsort([z.geometry().area for z in exclusions])
-        keep = list(exclusions)
-        for i in order:
-            if fits([inclusion] + keep, storage_bytes):
-                break
-            keep.remove(exclusions[i])
-            dropped.extend(exclusions[i].sources)
-        exclusions = keep
+        order = list(np.argsort([z.geometry().area for z in exclusions]))
+        while order and not fits([inclusion] + [exclusions[i] for i in sorted(order)], storage_bytes):
+            dropped.extend(exclusions[order.pop(0)].sources)
+        exclusions = [exclusions[i] for i in sorted(order)]
     if dropped:
         warnings.append(f"fence: still too large: no exclusion fence for the {len(dropped)} smallest zones "
                         f"({', '.join(dropped[:8])}{', ...' if len(dropped) > 8 else ''}); the plan avoids them, "
