@@ -36,7 +36,7 @@ def test_many_zones_are_merged_to_fit_and_cover_what_they_replace():
     for z in zones:  # never shrunk: every building's zone lies inside the merged zones
         assert cover.covers(z.geometry()), z.sources
     assert len(warnings) == 1 and "100 exclusion zones" in warnings[0] and "560-byte fence storage" in warnings[0]
-    assert "never shrunk" in warnings[0]
+    assert "never shrinking them" in warnings[0]
 
 
 def test_merged_zones_stay_clear_of_the_paths():
