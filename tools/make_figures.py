@@ -1,4 +1,4 @@
-"""Regenerate the README's figures in docs/: a planned search and a flown one.
+"""Regenerate the README's figures in docs/: a planned search, a real one (lat/lon), and a flown one.
 
     python tools/make_figures.py            # plan figure only (seconds)
     python tools/make_figures.py --flight   # also fly the demo (about a minute) for the flight figure
@@ -22,6 +22,7 @@ from missionplan.planning.figure import plot_plan  # noqa: E402
 from missionplan.core.scenario import load_scenario  # noqa: E402
 
 SCENARIO = ROOT / "missions" / "paper-scenario-1.toml"
+REAL = ROOT / "missions" / "mount-ainslie.toml"
 DOCS = ROOT / "docs"
 
 
@@ -33,6 +34,10 @@ def main() -> int:
     plan = make_plan(scen, method="gmm-rhc")
     out = plot_plan(plan, Grid.from_scenario(scen), DOCS / "plan-paper-scenario-1.png")
     print(f"{out}: gmm-rhc efficiency {plan.efficiency:.1%}")
+    real = load_scenario(REAL)
+    plan = make_plan(real, method="best")
+    out = plot_plan(plan, Grid.from_scenario(real), DOCS / "plan-mount-ainslie.png")
+    print(f"{out}: best efficiency {plan.efficiency:.1%}")
     if args.flight:
         with tempfile.TemporaryDirectory() as tmp:
             res = run_demo(SCENARIO, tmp, DemoOptions(live_view=False), progress=lambda s: print(s, file=sys.stderr))
