@@ -20,7 +20,7 @@ if os.environ.get("CI"):
 # Locally they run once, so flakiness shows.
 REALTIME_MODULES = {
     "test_ardupilot_cmdline", "test_ardupilot_demo", "test_ardupilot_flight", "test_ardupilot_launch",
-    "test_ardupilot_sim_cli", "test_demo", "test_faults_campaign", "test_fly_ardupilot", "test_fly_paper",
+    "test_ardupilot_sim_cli", "test_demo", "test_import_demo", "test_faults_campaign", "test_fly_ardupilot", "test_fly_paper",
     "test_fly_replan", "test_fly_small", "test_link_basic", "test_mission_mavsdk", "test_readme",
     "test_relay_basic", "test_sim_cli", "test_sim_clients", "test_sim_commands",
     "test_sim_copter_calibration", "test_sim_flight", "test_sim_protocol", "test_sim_signing_fuzz",
