@@ -13,6 +13,7 @@ Components, each normalised inside the area and then mixed by their weights:
   user's input (from the subject's category), never a table of ours;
 - **raster** (``--prior-raster FILE.tif``): any CRS, reprojected onto the grid with GDAL's
   ``sum`` resampling (rasterio), which conserves the mass; nodata (and NaN) cells count as 0;
+  pixels much finer than the cells are first summed in blocks (exact in mass) to half a cell;
 - **uniform** over the area when no component is given.
 """
 
@@ -153,8 +154,9 @@ def raster_prior(spec: PriorSpec, grid: AreaGrid) -> tuple[np.ndarray, list[str]
         if total <= 0:
             raise InputError(path, "band 1", "no positive value (all zero or nodata)")
         lx, ly = grid.cells
+        values, transform = _pool(values, src.transform, _pixel_m(src, grid), grid.cell_size_m)
         out = np.zeros((ly, lx))
-        reproject(values, out, src_transform=src.transform, src_crs=src.crs, src_nodata=None,
+        reproject(values, out, src_transform=transform, src_crs=src.crs, src_nodata=None,
                   dst_transform=from_origin(0.0, ly * grid.cell_size_m, grid.cell_size_m, grid.cell_size_m),
                   dst_crs=grid.frame.crs, resampling=Resampling.sum)
     mass = np.flipud(out).T.copy()
@@ -162,6 +164,29 @@ def raster_prior(spec: PriorSpec, grid: AreaGrid) -> tuple[np.ndarray, list[str]
     if inside <= 0:
         raise InputError(path, None, "the raster does not overlap the search area")
     return mass, [f"raster {path}: {inside / total:.1%} of its mass inside the area"]
+
+
+def _pixel_m(src, grid: AreaGrid) -> float:
+    """The raster's pixel size in metres, near the area (its bounds measured in the local frame)."""
+    from rasterio.warp import transform_bounds
+
+    x0, y0, x1, y1 = transform_bounds(src.crs, grid.frame.crs, *src.bounds)
+    return min((x1 - x0) / src.width, (y1 - y0) / src.height)
+
+
+def _pool(values: np.ndarray, transform, pixel_m: float, cell_m: float):
+    """Sum k x k blocks of pixels (exact in mass) so that pixels stay under half a cell: GDAL's ``sum``
+    resampling then has a few pixels, not hundreds, to spread over each cell."""
+    from rasterio import Affine
+
+    k = int(cell_m / (2.0 * pixel_m)) if pixel_m > 0 else 1
+    if k < 2 or transform.b != 0 or transform.d != 0:
+        return values, transform
+    rows, cols = -(-values.shape[0] // k) * k, -(-values.shape[1] // k) * k
+    padded = np.zeros((rows, cols))
+    padded[:values.shape[0], :values.shape[1]] = values
+    pooled = padded.reshape(rows // k, k, cols // k, k).sum(axis=(1, 3))
+    return pooled, transform * Affine.scale(k, k)
 
 
 def uniform_prior(grid: AreaGrid) -> tuple[np.ndarray, list[str]]:

@@ -92,15 +92,17 @@ def test_rings_beyond_the_area_are_clipped_and_renormalised(tmp_path):
                                           rel=0.05)
 
 
-def test_a_utm_geotiff_with_nodata_is_resampled_conserving_mass(tmp_path):
-    # 20 m pixels in UTM 55S over the area; a block holding 3/4 of the mass, one holding 1/4, and nodata
+@pytest.mark.parametrize("pixel_m", [20.0, 5.0])  # coarser than half a cell; finer (summed in blocks first)
+def test_a_utm_geotiff_with_nodata_is_resampled_conserving_mass(tmp_path, pixel_m):
+    # pixels in UTM 55S over the area; a block holding 3/4 of the mass, one holding 1/4, and nodata
     # pixels with a huge value that must count as nothing
+    k = int(20.0 / pixel_m)
     e0, n0 = utm_of(*offset_ll(-1400.0, 1400.0))
-    vals = np.full((140, 140), 0.0)
-    vals[20:40, 20:40] = 3.0 / 400.0          # rows from the north: a block in the north-west
-    vals[100:120, 90:110] = 1.0 / 400.0       # and one in the south-east
-    vals[60:70, 60:70] = -9999.0              # nodata
-    tif = utm_geotiff(tmp_path / "prior.tif", vals, e0, n0, 20.0)
+    vals = np.full((140 * k, 140 * k), 0.0)
+    vals[20 * k:40 * k, 20 * k:40 * k] = 3.0 / 400.0     # rows from the north: a block in the north-west
+    vals[100 * k:120 * k, 90 * k:110 * k] = 1.0 / 400.0  # and one in the south-east
+    vals[60 * k:70 * k, 60 * k:70 * k] = -9999.0         # nodata
+    tif = utm_geotiff(tmp_path / "prior.tif", vals, e0, n0, pixel_m)
     r = import_scenario(ImportOptions(areas=(_area(tmp_path),), cell_size_m=50.0, steps=30, vehicles=1,
                                       priors=(PriorSpec("raster", str(tif)),)))
     assert abs(r.target.sum() - 1.0) < 1e-9
