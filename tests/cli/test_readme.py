@@ -21,7 +21,7 @@ BLOCKS = re.findall(r"```sh\n(.*?)```", README, flags=re.S)
 
 def _commands(block: str) -> list[str]:
     lines = []
-    for raw in block.splitlines():
+    for raw in block.replace("\\\n", " ").splitlines():  # a command continued over lines is one command
         line = raw.strip()
         if line.startswith("#") or not line:
             continue
