@@ -122,12 +122,6 @@ class Building:
         r = self.radius_m if self.shape == "cylinder" else 0.5 * math.hypot(*self.size_m)
         return cx - r, cy - r, cx + r, cy + r
 
-    def shapely_geometry(self, segments: int = 64) -> Any:
-        """The footprint as a shapely Polygon (a cylinder as a ``segments``-gon through its rim)."""
-        if self.shape == "polygon":
-            return self.geometry
-        return shapely.Polygon(self.polygon_m(segments))
-
 
 @dataclass(frozen=True)
 class NoFlyZone:

@@ -59,8 +59,8 @@ def feature_polygons(f: Feature) -> list[Any]:
     return out
 
 
-def area_polygon(specs: list[str]) -> tuple[Any, list[Feature]]:
-    """The union of the area inputs' polygons (WGS84 lon/lat) and the features they came from."""
+def area_polygon(specs: list[str]) -> Any:
+    """The union of the area inputs' polygons (WGS84 lon/lat)."""
     polys, used = [], []
     for spec in specs:
         features = read_features(spec)
@@ -81,7 +81,7 @@ def area_polygon(specs: list[str]) -> tuple[Any, list[Feature]]:
     geom = shapely.union_all(polys)
     if geom.is_empty or geom.area <= 0:
         raise InputError(used[0].path if used else None, "--area", "the area is empty")
-    return geom, used
+    return geom
 
 
 @dataclass(frozen=True)

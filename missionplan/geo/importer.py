@@ -194,7 +194,7 @@ def _distance(grid: AreaGrid, p: Point, centre_m: np.ndarray) -> float:
 
 def import_scenario(opts: ImportOptions) -> ImportResult:
     """Read every input, build the grid, obstacles, vehicles, horizon and prior (module doc)."""
-    polygon_ll, _ = area_polygon(list(opts.areas))
+    polygon_ll = area_polygon(list(opts.areas))
     grid = area_grid(polygon_ll, opts.cell_size_m, opts.ground_elevation_m)
     launch = read_points(list(opts.launch), "--launch", grid) if opts.launch else None
     land = read_points(list(opts.land), "--land", grid) if opts.land else launch

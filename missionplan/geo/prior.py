@@ -34,7 +34,6 @@ RING_SPLIT = (0.25, 0.25, 0.25, 0.20, 0.05)
 """Share of the subjects found within the 25 %, 50 %, 75 %, 95 % distances, and beyond."""
 CIRCLE_QUAD_SEGS = 64
 """Circle vertices per quarter for the rings (area error ~1e-4 relative)."""
-KINDS = ("segments", "point", "raster")
 
 
 @dataclass(frozen=True)
